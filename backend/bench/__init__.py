@@ -1,0 +1,1 @@
+"""Benchmarks: each module has run(quick) -> a Markdown section for BENCHMARKS.md."""

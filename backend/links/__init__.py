@@ -1,0 +1,1 @@
+"""The robot-link interface and its implementations (simulator, EV3, log replay)."""

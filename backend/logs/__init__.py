@@ -1,0 +1,1 @@
+"""Recorded runs: our JSON Lines log, and readers for public laser logs."""

@@ -1,0 +1,192 @@
+"""Our own log format: JSON Lines, a header line then one line per step (DESIGN.md).
+
+    {"type": "header", "format": "ev3slam-log", "version": 1, "sensor": {...}, "robot": {...}}
+    {"type": "step", "t": 0.0, "odom": [x, y, theta], "scan": [r0, null, ...], "truth": [x, y, theta]}
+
+Ranges are metres; ``null`` is a beam that saw nothing within range. ``truth``
+appears only in logs recorded in the simulator.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from backend.logs.base import LogFormatError, LogHeader, RecordedLog
+from backend.slam.geometry import RobotGeometry, SensorGeometry
+from backend.slam.observation import Observation
+from backend.slam.pose import Pose
+
+LOG_FORMAT = "ev3slam-log"
+LOG_VERSION = 1
+
+
+def header_line(header: LogHeader) -> str:
+    """The first line of a log, without its newline."""
+    record: dict[str, Any] = {
+        "type": "header",
+        "format": LOG_FORMAT,
+        "version": LOG_VERSION,
+        **header.meta,
+        "sensor": header.sensor.to_header(),
+    }
+    if header.robot is not None:
+        record["robot"] = header.robot.to_header()
+    return json.dumps(record)
+
+
+def step_line(observation: Observation) -> str:
+    """One step of a log, without its newline; NaN ranges become ``null``."""
+    scan = [None if math.isnan(r) else round(float(r), 6) for r in observation.ranges_m]
+    record: dict[str, Any] = {
+        "type": "step",
+        "t": round(observation.t, 6),
+        "odom": [round(float(v), 6) for v in observation.odom],
+        "scan": scan,
+    }
+    if observation.truth is not None:
+        record["truth"] = [round(float(v), 6) for v in observation.truth]
+    return json.dumps(record)
+
+
+class LogWriter:
+    """Writes a log line by line and flushes each line, so a crash loses at most one step."""
+
+    def __init__(self, stream: IO[str], header: LogHeader) -> None:
+        self._stream = stream
+        self._beam_count = header.sensor.beam_count
+        self._write(header_line(header))
+
+    def write(self, observation: Observation) -> None:
+        if len(observation.ranges_m) != self._beam_count:
+            raise ValueError(
+                f"scan has {len(observation.ranges_m)} ranges; the header declares "
+                f"{self._beam_count} beams"
+            )
+        self._write(step_line(observation))
+
+    def _write(self, line: str) -> None:
+        self._stream.write(line + "\n")
+        self._stream.flush()
+
+
+def read_jsonl_log(path: str | Path) -> RecordedLog:
+    """Open one of our logs; raises LogFormatError (with the line number) on a malformed line."""
+    path = Path(path)
+    lines = _numbered_lines(path)
+    try:
+        line_number, first = next(lines)
+    except StopIteration:
+        raise LogFormatError(path, 1, "the file is empty; expected a header line") from None
+    header = parse_header(path, line_number, first)
+    return RecordedLog(header, _steps(path, lines, header.sensor.beam_count))
+
+
+def _numbered_lines(path: Path) -> Iterator[tuple[int, str]]:
+    with path.open("r", encoding="utf-8", errors="replace") as stream:
+        for line_number, line in enumerate(stream, start=1):
+            if line.strip():
+                yield line_number, line
+
+
+def parse_header(path: str | Path, line_number: int, line: str) -> LogHeader:
+    """Parse and check the header line."""
+    record = _json_object(path, line_number, line)
+    if record.get("type") != "header" or record.get("format") != LOG_FORMAT:
+        raise LogFormatError(
+            path,
+            line_number,
+            f'expected a header {{"type": "header", "format": "{LOG_FORMAT}", ...}} '
+            "as the first line; is this an ev3slam log?",
+        )
+    if record.get("version") != LOG_VERSION:
+        raise LogFormatError(
+            path,
+            line_number,
+            f"log version {record.get('version')!r} is not supported (this reader reads "
+            f"version {LOG_VERSION})",
+        )
+    try:
+        sensor = SensorGeometry.from_header(record["sensor"])
+        robot = RobotGeometry.from_header(record["robot"]) if "robot" in record else None
+    except KeyError as error:
+        raise LogFormatError(path, line_number, f"header is missing the field {error}") from None
+    except (TypeError, ValueError, IndexError) as error:
+        raise LogFormatError(
+            path, line_number, f"header has a bad sensor or robot: {error}"
+        ) from None
+    meta = {
+        k: v for k, v in record.items() if k not in {"type", "format", "version", "sensor", "robot"}
+    }
+    return LogHeader(sensor=sensor, robot=robot, meta=meta)
+
+
+def _steps(path: Path, lines: Iterator[tuple[int, str]], beam_count: int) -> Iterator[Observation]:
+    previous_t = -math.inf
+    for line_number, line in lines:
+        observation = parse_step(path, line_number, line, beam_count)
+        if observation.t < previous_t:
+            raise LogFormatError(
+                path, line_number, f"time goes backwards ({observation.t} after {previous_t})"
+            )
+        previous_t = observation.t
+        yield observation
+
+
+def parse_step(path: str | Path, line_number: int, line: str, beam_count: int) -> Observation:
+    """Parse one step line; every problem is reported with its line number."""
+    record = _json_object(path, line_number, line)
+    if record.get("type") != "step":
+        raise LogFormatError(
+            path, line_number, f'expected "type": "step", got {record.get("type")!r}'
+        )
+    t = record.get("t")
+    if not _is_number(t):
+        raise LogFormatError(path, line_number, '"t" must be a number (seconds)')
+    odom = _pose(path, line_number, record, "odom")
+    if odom is None:
+        raise LogFormatError(path, line_number, '"odom" is missing; expected [x, y, theta]')
+    scan = record.get("scan")
+    if not isinstance(scan, list):
+        raise LogFormatError(path, line_number, '"scan" must be a list of ranges (metres or null)')
+    if len(scan) != beam_count:
+        raise LogFormatError(
+            path,
+            line_number,
+            f'"scan" has {len(scan)} ranges; the header declares {beam_count} beams',
+        )
+    if not all(r is None or (_is_number(r) and r >= 0) for r in scan):
+        raise LogFormatError(
+            path, line_number, '"scan" ranges must be non-negative numbers or null'
+        )
+    ranges = np.array([math.nan if r is None else float(r) for r in scan], dtype=np.float64)
+    truth = _pose(path, line_number, record, "truth")
+    return Observation(t=float(t), odom=odom, ranges_m=ranges, truth=truth)  # type: ignore[arg-type]
+
+
+def _json_object(path: str | Path, line_number: int, line: str) -> dict[str, Any]:
+    try:
+        record = json.loads(line)
+    except json.JSONDecodeError as error:
+        raise LogFormatError(path, line_number, f"not valid JSON ({error.msg})") from None
+    if not isinstance(record, dict):
+        raise LogFormatError(path, line_number, "expected a JSON object")
+    return record
+
+
+def _pose(path: str | Path, line_number: int, record: dict[str, Any], key: str) -> Pose | None:
+    value = record.get(key)
+    if value is None:
+        return None
+    if not (isinstance(value, list) and len(value) == 3 and all(_is_number(v) for v in value)):
+        raise LogFormatError(path, line_number, f'"{key}" must be [x, y, theta] numbers')
+    return Pose(float(value[0]), float(value[1]), float(value[2]))
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)

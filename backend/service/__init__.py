@@ -1,0 +1,1 @@
+"""The FastAPI service: sessions, REST routes, WebSocket streaming, storage."""

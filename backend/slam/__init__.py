@@ -1,0 +1,1 @@
+"""The SLAM algorithm: pure numpy, no web framework and no asyncio."""

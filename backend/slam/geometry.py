@@ -1,0 +1,90 @@
+"""What every layer agrees on about the robot: where its range sensor looks and how it drives.
+
+The log header carries both (DESIGN.md), the simulator is built from them and
+the SLAM engine reads the sensor part. Lengths in metres, angles in radians in
+the robot frame (x forward, y left).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+SEED_TURRET_ANGLES_RAD: tuple[float, ...] = tuple(math.radians(10.0 * i) for i in range(36))
+"""The seed's scan: 36 readings at 10 degree steps, turret angle 0 looking forward."""
+
+
+@dataclass(frozen=True)
+class SensorGeometry:
+    """A range sensor as SLAM needs to know it."""
+
+    kind: str  # "ir", "ultrasonic", "lidar", or a log's own sensor name
+    beam_angles_rad: tuple[float, ...]
+    max_range_m: float
+    min_range_m: float = 0.0
+    noise_sd_m: float = 0.01
+    offset_m: tuple[float, float] = (0.0, 0.0)  # sensor position in the robot frame
+
+    @property
+    def beam_count(self) -> int:
+        return len(self.beam_angles_rad)
+
+    def to_header(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "beam_angles": list(self.beam_angles_rad),
+            "max_range": self.max_range_m,
+            "min_range": self.min_range_m,
+            "noise_sd": self.noise_sd_m,
+            "offset": list(self.offset_m),
+        }
+
+    @classmethod
+    def from_header(cls, data: dict[str, Any]) -> SensorGeometry:
+        """Build from a log header's ``sensor`` object; raises KeyError/TypeError/ValueError."""
+        angles = tuple(float(a) for a in data["beam_angles"])
+        if not angles:
+            raise ValueError("sensor.beam_angles is empty")
+        max_range = float(data["max_range"])
+        if not max_range > 0:
+            raise ValueError("sensor.max_range must be positive")
+        offset = data.get("offset", [0.0, 0.0])
+        return cls(
+            kind=str(data.get("kind", "unknown")),
+            beam_angles_rad=angles,
+            max_range_m=max_range,
+            min_range_m=float(data.get("min_range", 0.0)),
+            noise_sd_m=float(data.get("noise_sd", 0.01)),
+            offset_m=(float(offset[0]), float(offset[1])),
+        )
+
+
+@dataclass(frozen=True)
+class RobotGeometry:
+    """A differential-drive robot; the default is the seed's EV3 with education-set tyres."""
+
+    wheel_diameter_m: float = 0.056
+    axle_track_m: float = 0.12
+    radius_m: float = 0.07  # footprint as a disc, for collisions and start-pose clearance
+    encoder_counts_per_rev: int = 360  # EV3 tacho: one count per degree
+
+    def to_header(self) -> dict[str, Any]:
+        return {
+            "wheel_diameter": self.wheel_diameter_m,
+            "axle_track": self.axle_track_m,
+            "radius": self.radius_m,
+            "encoder_counts_per_rev": self.encoder_counts_per_rev,
+        }
+
+    @classmethod
+    def from_header(cls, data: dict[str, Any]) -> RobotGeometry:
+        defaults = cls()
+        return cls(
+            wheel_diameter_m=float(data.get("wheel_diameter", defaults.wheel_diameter_m)),
+            axle_track_m=float(data.get("axle_track", defaults.axle_track_m)),
+            radius_m=float(data.get("radius", defaults.radius_m)),
+            encoder_counts_per_rev=int(
+                data.get("encoder_counts_per_rev", defaults.encoder_counts_per_rev)
+            ),
+        )

@@ -1,0 +1,48 @@
+"""`python -m backend serve` end to end: a real process, a real socket on 127.0.0.1."""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def test_serve_answers_health_on_loopback(tmp_path: Path) -> None:
+    port = free_port()
+    data_dir = tmp_path / "data"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "backend", "serve", "--port", str(port), "--data-dir", str(data_dir)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        body = None
+        while time.monotonic() < deadline and body is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=1) as reply:
+                    body = json.load(reply)
+            except OSError:
+                assert process.poll() is None, process.stdout.read().decode() if process.stdout else ""
+                time.sleep(0.1)
+        assert body is not None and body["status"] == "ok"
+        assert data_dir.is_dir()
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+
+
+def test_help_lists_the_subcommands() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "backend", "--help"], capture_output=True, text=True, check=True
+    )
+    for command in ("serve", "record", "bench"):
+        assert command in result.stdout

@@ -1,0 +1,31 @@
+import math
+
+import pytest
+
+from backend.slam.pose import Pose, compose, relative, wrap_angle
+
+
+@pytest.mark.parametrize(
+    ("angle", "expected"),
+    [(0.0, 0.0), (math.pi / 2, math.pi / 2), (3 * math.pi / 2, -math.pi / 2), (-3 * math.pi, -math.pi)],
+)
+def test_wrap_angle_folds_into_half_open_interval(angle: float, expected: float) -> None:
+    assert wrap_angle(angle) == pytest.approx(expected)
+
+
+def test_compose_moves_forward_along_heading() -> None:
+    robot = Pose(1.0, 2.0, math.pi / 2)
+    ahead = compose(robot, Pose(0.5, 0.0, 0.0))
+    assert ahead.x == pytest.approx(1.0)
+    assert ahead.y == pytest.approx(2.5)
+    assert ahead.theta == pytest.approx(math.pi / 2)
+
+
+def test_relative_inverts_compose() -> None:
+    a = Pose(0.3, -1.2, 2.5)
+    b = Pose(-0.7, 0.4, -2.9)
+    back = compose(a, relative(a, b))
+    assert back.x == pytest.approx(b.x)
+    assert back.y == pytest.approx(b.y)
+    assert wrap_angle(back.theta - b.theta) == pytest.approx(0.0)
+    assert relative(a, a) == pytest.approx(Pose(0.0, 0.0, 0.0))
