@@ -18,7 +18,7 @@ COPY pyproject.toml README.md ./
 COPY backend/ backend/
 COPY sim_worlds/ sim_worlds/
 COPY --from=frontend /src/frontend/dist frontend/dist
-RUN pip install --no-deps --no-build-isolation -e . \
+RUN pip install --no-deps -e . \
     && useradd --system --create-home --uid 10001 ev3slam \
     && mkdir /data && chown ev3slam /data
 USER ev3slam

@@ -51,7 +51,7 @@ $(VENV)/bin/python:
 
 $(VENV)/.installed: pyproject.toml requirements-dev.lock | $(VENV)/bin/python
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements-dev.lock
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps -e .
 	touch $@
 
 $(VENV)/.apt-installed: apt-packages.txt scripts/install-apt-packages.sh | $(VENV)/bin/python

@@ -24,15 +24,18 @@ from backend.slam.pose import Pose
 
 LOG_FORMAT = "ev3slam-log"
 LOG_VERSION = 1
+_RESERVED_HEADER_KEYS = frozenset({"type", "format", "version", "sensor", "robot"})
 
 
 def header_line(header: LogHeader) -> str:
     """The first line of a log, without its newline."""
+    # Metadata first, and without the reserved keys, so it can never overwrite them.
+    meta = {k: v for k, v in header.meta.items() if k not in _RESERVED_HEADER_KEYS}
     record: dict[str, Any] = {
         "type": "header",
         "format": LOG_FORMAT,
         "version": LOG_VERSION,
-        **header.meta,
+        **meta,
         "sensor": header.sensor.to_header(),
     }
     if header.robot is not None:
@@ -41,8 +44,8 @@ def header_line(header: LogHeader) -> str:
 
 
 def step_line(observation: Observation) -> str:
-    """One step of a log, without its newline; NaN ranges become ``null``."""
-    scan = [None if math.isnan(r) else round(float(r), 6) for r in observation.ranges_m]
+    """One step of a log, without its newline; NaN (and infinite) ranges become ``null``."""
+    scan = [round(float(r), 6) if math.isfinite(r) else None for r in observation.ranges_m]
     record: dict[str, Any] = {
         "type": "step",
         "t": round(observation.t, 6),
@@ -104,7 +107,8 @@ def parse_header(path: str | Path, line_number: int, line: str) -> LogHeader:
             f'expected a header {{"type": "header", "format": "{LOG_FORMAT}", ...}} '
             "as the first line; is this an ev3slam log?",
         )
-    if record.get("version") != LOG_VERSION:
+    version = record.get("version")
+    if not (type(version) is int and version == LOG_VERSION):  # true == 1 in Python
         raise LogFormatError(
             path,
             line_number,
@@ -120,9 +124,7 @@ def parse_header(path: str | Path, line_number: int, line: str) -> LogHeader:
         raise LogFormatError(
             path, line_number, f"header has a bad sensor or robot: {error}"
         ) from None
-    meta = {
-        k: v for k, v in record.items() if k not in {"type", "format", "version", "sensor", "robot"}
-    }
+    meta = {k: v for k, v in record.items() if k not in _RESERVED_HEADER_KEYS}
     return LogHeader(sensor=sensor, robot=robot, meta=meta)
 
 

@@ -1,0 +1,499 @@
+"""A simulated world: an occupancy image with its ROS map_server placement and a start pose.
+
+Images are rows-down, the world is y-up (REP 103). Cell (row, col) covers the
+square whose lower-left corner is at
+``origin + (col * resolution, (rows - 1 - row) * resolution)``.
+
+Worlds come from a ROS map_server YAML plus our ``start: [x, y, theta]``
+(:func:`load_world`) or from a bare uploaded image (:func:`world_from_image`).
+Everything a user can get wrong raises :class:`WorldError` with a message that
+says what was wrong and what to do, because those messages reach the dashboard.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from PIL import Image, ImageOps, UnidentifiedImageError
+from scipy import ndimage
+
+from backend.slam.pose import Pose, wrap_angle
+
+MAX_IMAGE_SIDE_PX = 4096
+"""Largest accepted image side; keeps the occupancy grid and its distance transform small."""
+MAX_IMAGE_BYTES = 10 * 1024 * 1024
+"""Largest accepted image file, checked before decoding."""
+MAX_YAML_BYTES = 64 * 1024
+"""A world YAML is a dozen lines; anything larger is not one."""
+DEFAULT_RESOLUTION_M = 0.01
+"""Metres per pixel for an image uploaded without YAML (EV3 scale: 1 px = 1 cm)."""
+DEFAULT_OCCUPIED_THRESH = 0.65
+DEFAULT_FREE_THRESH = 0.196
+DEFAULT_ROBOT_RADIUS_M = 0.07
+AUTO_START_MARGIN_M = 0.02
+"""Clearance the automatic start pose keeps beyond the robot's radius."""
+
+_OPEN_DIRECTIONS = 36  # headings tried when the automatic start looks for the most open direction
+
+
+class WorldError(ValueError):
+    """A world image or YAML that cannot be used; the message says what was wrong and what to do."""
+
+
+@dataclass(frozen=True)
+class World:
+    """Walls as a boolean image (True = wall), placed in the world frame."""
+
+    occupied: np.ndarray  # bool, shape (rows, cols), row 0 is the top of the image
+    resolution_m: float  # metres per pixel
+    origin: tuple[float, float]  # world position of the lower-left corner of the lower-left pixel
+    start: Pose  # where the robot starts, in world coordinates
+    name: str = "world"
+
+    @property
+    def rows(self) -> int:
+        return int(self.occupied.shape[0])
+
+    @property
+    def cols(self) -> int:
+        return int(self.occupied.shape[1])
+
+    @property
+    def width_m(self) -> float:
+        return self.cols * self.resolution_m
+
+    @property
+    def height_m(self) -> float:
+        return self.rows * self.resolution_m
+
+    def cell_of(
+        self, x_m: np.ndarray | float, y_m: np.ndarray | float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Return the (row, col) indices of the cells containing world points (may be outside)."""
+        col = np.floor((np.asarray(x_m) - self.origin[0]) / self.resolution_m).astype(np.int64)
+        row_up = np.floor((np.asarray(y_m) - self.origin[1]) / self.resolution_m).astype(np.int64)
+        return self.rows - 1 - row_up, col
+
+    def center_of(
+        self, row: np.ndarray | int, col: np.ndarray | int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Return the world (x, y) of cell centres."""
+        x = self.origin[0] + (np.asarray(col) + 0.5) * self.resolution_m
+        y = self.origin[1] + (self.rows - 1 - np.asarray(row) + 0.5) * self.resolution_m
+        return x, y
+
+    def is_wall(self, x_m: np.ndarray | float, y_m: np.ndarray | float) -> np.ndarray:
+        """True where a world point lies in a wall cell or outside the image (the outside is solid)."""
+        row, col = self.cell_of(x_m, y_m)
+        inside = (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)
+        result = np.ones(np.shape(row), dtype=bool)
+        result[inside] = self.occupied[row[inside], col[inside]]
+        return result
+
+    def clearance_m(self, x_m: float, y_m: float, search_m: float = 0.5) -> float:
+        """Distance from a point to the nearest wall cell's edge (the outside counts as wall).
+
+        Exact for the square cells, so a robot disc of radius r fits at the point
+        iff the result is >= r. Capped at ``search_m`` to keep the look-up local;
+        0.0 inside a wall.
+        """
+        if bool(self.is_wall(x_m, y_m)):
+            return 0.0
+        res = self.resolution_m
+        reach = math.ceil(search_m / res) + 1
+        row0, col0 = (int(v) for v in self.cell_of(x_m, y_m))
+        rows = np.arange(row0 - reach, row0 + reach + 1)
+        cols = np.arange(col0 - reach, col0 + reach + 1)
+        rr, cc = np.meshgrid(rows, cols, indexing="ij")
+        inside = (rr >= 0) & (rr < self.rows) & (cc >= 0) & (cc < self.cols)
+        wall = np.ones(rr.shape, dtype=bool)
+        wall[inside] = self.occupied[rr[inside], cc[inside]]
+        if not wall.any():
+            return search_m
+        x_lo = self.origin[0] + cc[wall] * res
+        y_lo = self.origin[1] + (self.rows - 1 - rr[wall]) * res
+        dx = np.maximum(np.maximum(x_lo - x_m, x_m - (x_lo + res)), 0.0)
+        dy = np.maximum(np.maximum(y_lo - y_m, y_m - (y_lo + res)), 0.0)
+        return float(min(np.hypot(dx, dy).min(), search_m))
+
+
+def world_from_image(
+    data: bytes,
+    *,
+    name: str = "world",
+    resolution_m: float = DEFAULT_RESOLUTION_M,
+    origin: tuple[float, float] = (0.0, 0.0),
+    start: Pose | None = None,
+    negate: bool = False,
+    occupied_thresh: float = DEFAULT_OCCUPIED_THRESH,
+    free_thresh: float = DEFAULT_FREE_THRESH,
+    robot_radius_m: float = DEFAULT_ROBOT_RADIUS_M,
+) -> World:
+    """Build a world from image bytes (PNG, PGM, JPG, anything Pillow reads); dark pixels are walls.
+
+    ROS map_server semantics: occupancy p = (255 - v) / 255 (v / 255 if
+    ``negate``), a wall where p > ``occupied_thresh``. The simulator has no
+    unknown space, so everything else is free; transparent pixels are free.
+    Without ``start`` the robot starts where it has the most room in the
+    largest free region.
+    """
+    _check_number("resolution", resolution_m, positive=True)
+    _check_number("origin x", origin[0])
+    _check_number("origin y", origin[1])
+    _check_thresholds(occupied_thresh, free_thresh)
+    _check_number("robot radius", robot_radius_m, positive=True)
+
+    grey, alpha = _decode(data)
+    occupancy = grey / 255.0 if negate else (255.0 - grey) / 255.0
+    if alpha is not None:
+        occupancy = occupancy * alpha  # composite over free space: transparent is free
+    occupied = occupancy > occupied_thresh
+    occupied.flags.writeable = False  # the World is frozen; so are its walls
+
+    dark = "light" if negate else "dark"
+    if occupied.all():
+        raise WorldError(
+            f"image is all black (no free space): every pixel is {dark} enough to be a wall "
+            f"(occupied_thresh {occupied_thresh:g}, negate {int(negate)}); "
+            "draw the floor in white and the walls in black"
+        )
+    if not occupied.any():
+        raise WorldError(
+            f"image has no walls: no pixel is {dark} enough to be a wall "
+            f"(occupied_thresh {occupied_thresh:g}, negate {int(negate)}); "
+            "a world needs walls — draw them in black on white"
+        )
+
+    origin_xy = (float(origin[0]), float(origin[1]))
+    if start is None:
+        world = World(occupied, float(resolution_m), origin_xy, Pose(0.0, 0.0, 0.0), name)
+        start = _auto_start(world, robot_radius_m)
+    else:
+        for label, value in zip(("x", "y", "theta"), start, strict=True):
+            _check_number(f"start {label}", value)
+        start = Pose(float(start[0]), float(start[1]), wrap_angle(float(start[2])))
+    world = World(occupied, float(resolution_m), origin_xy, start, name)
+    check_start(world, world.start, robot_radius_m)
+    return world
+
+
+def load_world(yaml_path: str | Path, *, robot_radius_m: float = DEFAULT_ROBOT_RADIUS_M) -> World:
+    """Load a ROS map_server YAML (plus our ``start: [x, y, theta]``) and the image it names.
+
+    ``image`` is relative to the YAML's folder. ``start`` may be left out for an
+    automatic start pose. The world is named after the YAML file.
+    """
+    path = Path(yaml_path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise WorldError(
+                f"{path}: the YAML file is {size} bytes; a world YAML is a few lines "
+                f"(limit {MAX_YAML_BYTES // 1024} KB) — is this the right file?"
+            )
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise WorldError(f"{path}: world YAML not found — check the path") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise WorldError(f"{path}: cannot read the world YAML ({exc})") from exc
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise WorldError(f"{path}: not valid YAML ({exc}); see sim_worlds/README.md") from exc
+    if not isinstance(doc, dict):
+        raise WorldError(
+            f"{path}: a world YAML must be a mapping with the fields image, resolution, origin "
+            "(and optionally negate, occupied_thresh, free_thresh, start)"
+        )
+    try:
+        return _world_from_yaml_doc(doc, path, robot_radius_m)
+    except WorldError as exc:
+        raise WorldError(f"{path}: {exc}") from exc
+
+
+def check_start(world: World, start: Pose, robot_radius_m: float = DEFAULT_ROBOT_RADIUS_M) -> None:
+    """Raise WorldError unless a robot disc of ``robot_radius_m`` fits at ``start``."""
+    x_lo, y_lo = world.origin
+    x_hi, y_hi = x_lo + world.width_m, y_lo + world.height_m
+    where = f"start pose ({start.x:.3f}, {start.y:.3f})"
+    if not (x_lo <= start.x < x_hi and y_lo <= start.y < y_hi):
+        raise WorldError(
+            f"{where} is outside the image, which spans x {x_lo:.3f}..{x_hi:.3f} m and "
+            f"y {y_lo:.3f}..{y_hi:.3f} m — start is in world coordinates (metres), "
+            "not pixels"
+        )
+    if bool(world.is_wall(start.x, start.y)):
+        raise WorldError(f"{where} is inside a wall — move it onto free floor")
+    clearance = world.clearance_m(start.x, start.y, search_m=robot_radius_m)
+    if clearance < robot_radius_m:
+        raise WorldError(
+            f"{where} is too close to a wall: {clearance * 100:.1f} cm of clearance, "
+            f"the robot needs {robot_radius_m * 100:.1f} cm (its radius) — "
+            "move it further from the walls"
+        )
+
+
+def world_to_yaml(world: World, image_name: str) -> str:
+    """Return the YAML that :func:`load_world` reads back into ``world`` (with its image saved
+    as ``image_name`` by :func:`world_to_png`), e.g. to store an uploaded world."""
+    doc = {
+        "image": image_name,
+        "resolution": float(world.resolution_m),
+        "origin": [float(world.origin[0]), float(world.origin[1]), 0.0],
+        "negate": 0,
+        "occupied_thresh": DEFAULT_OCCUPIED_THRESH,
+        "free_thresh": DEFAULT_FREE_THRESH,
+        "start": [round(float(v), 6) for v in world.start],
+    }
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+
+
+def world_to_png(world: World) -> bytes:
+    """Return the walls as a black-on-white 8-bit PNG (black = wall), the bundled worlds' format."""
+    pixels = np.where(world.occupied, 0, 255).astype(np.uint8)
+    buffer = io.BytesIO()
+    Image.fromarray(pixels, mode="L").save(buffer, format="PNG", optimize=True)
+    return buffer.getvalue()
+
+
+# --- decoding ---------------------------------------------------------------------------------
+
+
+def _decode(data: bytes) -> tuple[np.ndarray, np.ndarray | None]:
+    """Return the image as grey levels 0..255 (float) and alpha 0..1 (or None), with size checks."""
+    if len(data) == 0:
+        raise WorldError("the file is empty (0 bytes) — upload a PNG, PGM or JPG image")
+    if len(data) > MAX_IMAGE_BYTES:
+        raise WorldError(
+            f"the file is {len(data) / (1024 * 1024):.1f} MB; the limit is 10 MB — "
+            "save it as a black-and-white PNG or scale it down"
+        )
+    limit = f"the limit is {MAX_IMAGE_SIDE_PX}x{MAX_IMAGE_SIDE_PX}"
+    try:
+        with warnings.catch_warnings():
+            # Pillow warns (and above twice its limit raises) on huge headers; our own
+            # side limit below is far stricter, so the warning adds nothing.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            image = Image.open(io.BytesIO(data))
+            width, height = image.size
+            if width == 0 or height == 0:
+                raise WorldError(f"image is empty ({width}x{height} pixels) — it has no pixels")
+            if width > MAX_IMAGE_SIDE_PX or height > MAX_IMAGE_SIDE_PX:
+                raise WorldError(
+                    f"image is {width}x{height} pixels; {limit} — scale it down "
+                    "(1 pixel per cm is plenty for an EV3 maze)"
+                )
+            image.load()
+            # Phone photos of a drawn maze: honour the camera's rotation.
+            return _grey_and_alpha(ImageOps.exif_transpose(image))
+    except Image.DecompressionBombError as exc:
+        raise WorldError(f"image is too large to decode safely; {limit} — scale it down") from exc
+    except UnidentifiedImageError as exc:
+        raise WorldError(
+            "not an image (the format is not recognised, or the image has no pixels) — "
+            "upload a PNG, PGM or JPG image"
+        ) from exc
+    except (OSError, ValueError, SyntaxError) as exc:
+        # WorldError is a ValueError: let ours through, wrap Pillow's decoder errors.
+        if isinstance(exc, WorldError):
+            raise
+        raise WorldError(
+            f"the image cannot be decoded ({exc}) — the file may be truncated or damaged; "
+            "save it again as PNG"
+        ) from exc
+
+
+def _grey_and_alpha(image: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
+    """Convert any Pillow mode to grey 0..255 and alpha 0..1 (None when opaque)."""
+    if image.mode.startswith("I"):  # 16/32-bit grey (16-bit PNG, PGM with maxval > 255)
+        return np.asarray(image, dtype=np.float64) * (255.0 / 65535.0), None
+    if image.has_transparency_data:
+        la = np.asarray(image.convert("RGBA").convert("LA"), dtype=np.float64)
+        return la[..., 0], la[..., 1] / 255.0
+    return np.asarray(image.convert("L"), dtype=np.float64), None
+
+
+# --- YAML -------------------------------------------------------------------------------------
+
+
+def _world_from_yaml_doc(doc: dict[str, Any], path: Path, robot_radius_m: float) -> World:
+    """Validate the YAML fields one by one (naming the field) and build the world."""
+    image_field = _field(doc, "image", str, "a file name such as maze.png")
+    resolution_m = _number_field(doc, "resolution", "metres per pixel, e.g. 0.01")
+    if resolution_m <= 0:
+        raise WorldError(
+            f"YAML field resolution must be positive (metres per pixel), got {resolution_m}"
+        )
+    origin = _vector_field(doc, "origin", 3, "[x, y, yaw] of the lower-left pixel, e.g. [0, 0, 0]")
+    if abs(origin[2]) > 1e-9:
+        raise WorldError(
+            f"YAML field origin has yaw {origin[2]:g}; rotated maps are not supported — "
+            "rotate the image instead and set yaw to 0"
+        )
+    negate = _negate_field(doc)
+    occupied_thresh = _number_field(doc, "occupied_thresh", "0.65", DEFAULT_OCCUPIED_THRESH)
+    free_thresh = _number_field(doc, "free_thresh", "0.196", DEFAULT_FREE_THRESH)
+    mode = doc.get("mode", "trinary")
+    if mode not in ("trinary", "scale"):
+        raise WorldError(
+            f"YAML field mode is {mode!r}; only trinary and scale are supported — "
+            "use mode: trinary (or leave it out)"
+        )
+    start: Pose | None = None
+    if doc.get("start") is not None:
+        x, y, theta = _vector_field(doc, "start", 3, "[x, y, theta] in metres and radians")
+        start = Pose(x, y, theta)
+
+    image_path = Path(image_field)
+    if not image_path.is_absolute():
+        image_path = path.parent / image_path
+    try:
+        size = image_path.stat().st_size
+        if size > MAX_IMAGE_BYTES:
+            raise WorldError(
+                f"YAML field image: {image_field} is {size / (1024 * 1024):.1f} MB; "
+                "the limit is 10 MB — scale it down"
+            )
+        data = image_path.read_bytes()
+    except FileNotFoundError as exc:
+        raise WorldError(
+            f"YAML field image: {image_field} not found (looked for {image_path}); "
+            "the path is relative to the YAML's folder"
+        ) from exc
+    except OSError as exc:
+        raise WorldError(f"YAML field image: cannot read {image_path} ({exc})") from exc
+    try:
+        _check_thresholds(occupied_thresh, free_thresh)
+    except WorldError as exc:
+        raise WorldError(f"YAML fields occupied_thresh/free_thresh: {exc}") from exc
+    try:
+        return world_from_image(
+            data,
+            name=path.stem,
+            resolution_m=resolution_m,
+            origin=(origin[0], origin[1]),
+            start=start,
+            negate=negate,
+            occupied_thresh=occupied_thresh,
+            free_thresh=free_thresh,
+            robot_radius_m=robot_radius_m,
+        )
+    except WorldError as exc:
+        raise WorldError(f"{image_field}: {exc}") from exc
+
+
+_MISSING = object()
+
+
+def _field(doc: dict[str, Any], key: str, kind: type, hint: str, default: Any = _MISSING) -> Any:
+    if key not in doc or doc[key] is None:
+        if default is not _MISSING:
+            return default
+        raise WorldError(f"YAML field {key} is missing — add it ({hint})")
+    value = doc[key]
+    if not isinstance(value, kind):
+        raise WorldError(f"YAML field {key} should be {hint}, got {value!r}")
+    return value
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _number_field(doc: dict[str, Any], key: str, hint: str, default: Any = _MISSING) -> float:
+    value = _field(doc, key, object, hint, default)
+    if not _is_number(value):
+        raise WorldError(f"YAML field {key} should be a number ({hint}), got {value!r}")
+    return float(value)
+
+
+def _vector_field(doc: dict[str, Any], key: str, length: int, hint: str) -> list[float]:
+    value = _field(doc, key, list, hint)
+    if len(value) != length or not all(_is_number(v) for v in value):
+        raise WorldError(f"YAML field {key} should be {length} numbers {hint}, got {value!r}")
+    return [float(v) for v in value]
+
+
+def _negate_field(doc: dict[str, Any]) -> bool:
+    value = doc.get("negate", 0)
+    if value is None:
+        return False
+    if isinstance(value, bool) or (isinstance(value, int) and value in (0, 1)):
+        return bool(value)
+    raise WorldError(f"YAML field negate should be 0 or 1, got {value!r}")
+
+
+def _check_number(label: str, value: float, *, positive: bool = False) -> None:
+    if not _is_number(value) or (positive and value <= 0):
+        kind = "a positive number" if positive else "a finite number"
+        raise WorldError(f"{label} must be {kind}, got {value!r}")
+
+
+def _check_thresholds(occupied_thresh: float, free_thresh: float) -> None:
+    for label, value in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
+        if not _is_number(value) or not 0.0 <= value <= 1.0:
+            raise WorldError(f"{label} must be a probability between 0 and 1, got {value!r}")
+    if free_thresh > occupied_thresh:
+        raise WorldError(
+            f"free_thresh {free_thresh:g} is above occupied_thresh {occupied_thresh:g} — "
+            "free_thresh must be the smaller one (ROS defaults: 0.196 and 0.65)"
+        )
+
+
+# --- automatic start pose ---------------------------------------------------------------------
+
+
+def _auto_start(world: World, robot_radius_m: float) -> Pose:
+    """The free cell with the most clearance in the largest free region the robot fits in.
+
+    Free regions are 4-connected; the outside of the image counts as wall. Among
+    cells tied for the most clearance the one nearest their middle wins, so a
+    plain room starts in its centre. The heading faces the most open direction.
+    """
+    free = np.pad(~world.occupied, 1, constant_values=False)
+    # Distance from each cell centre to the nearest wall cell centre, minus half a
+    # cell: the distance to that cell's edge (exact along rows and columns).
+    clearance_m = (ndimage.distance_transform_edt(free) - 0.5) * world.resolution_m
+    clearance_m = np.where(free, clearance_m, 0.0)[1:-1, 1:-1]
+    needed_m = robot_radius_m + AUTO_START_MARGIN_M
+    roomy = clearance_m >= needed_m
+    if not roomy.any():
+        raise WorldError(
+            f"no free space wide enough for a robot of radius {robot_radius_m * 100:.0f} cm "
+            f"(it needs {needed_m * 100:.0f} cm of clearance; the widest spot has "
+            f"{max(float(clearance_m.max()), 0.0) * 100:.1f} cm at {world.resolution_m:g} m per "
+            "pixel) — widen the corridors, or check the resolution"
+        )
+    labels, _count = ndimage.label(~world.occupied)
+    region_sizes = np.bincount(labels.ravel())
+    region_sizes[0] = 0  # label 0 is the walls
+    usable = np.zeros_like(region_sizes, dtype=bool)
+    usable[np.unique(labels[roomy])] = True
+    region = int(np.argmax(np.where(usable, region_sizes, -1)))
+
+    in_region = np.where(labels == region, clearance_m, -1.0)
+    best = in_region.max()
+    rows, cols = np.nonzero(in_region >= best - 1e-9)
+    middle = np.argmin((rows - rows.mean()) ** 2 + (cols - cols.mean()) ** 2)
+    x, y = world.center_of(int(rows[middle]), int(cols[middle]))
+    return Pose(float(x), float(y), _most_open_heading(world, float(x), float(y)))
+
+
+def _most_open_heading(world: World, x_m: float, y_m: float) -> float:
+    """The heading (of 36) along which a ray from (x, y) runs furthest before a wall."""
+    headings = np.arange(_OPEN_DIRECTIONS) * (2.0 * math.pi / _OPEN_DIRECTIONS)
+    step_m = world.resolution_m / 2.0
+    steps = np.arange(1, int(math.hypot(world.width_m, world.height_m) / step_m) + 2) * step_m
+    xs = x_m + np.cos(headings)[:, None] * steps[None, :]
+    ys = y_m + np.sin(headings)[:, None] * steps[None, :]
+    hit = world.is_wall(xs, ys)
+    free_run = np.argmax(hit, axis=1)  # the last step is always outside, hence a wall
+    heading = float(headings[int(np.argmax(free_run))])
+    return heading if heading <= math.pi else heading - 2.0 * math.pi

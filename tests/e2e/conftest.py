@@ -1,0 +1,168 @@
+"""Fixtures for the end-to-end tests: a real server and Debian's Chromium driven by Playwright.
+
+- ``live_server`` (session): the FastAPI app under uvicorn in a thread, on a free port, serving
+  the built ``frontend/dist``; its data directory is a temporary folder.
+- ``browser`` (session): headless Chromium from ``/usr/bin/chromium`` (``make setup`` installs
+  it; Playwright's own browser download needs the internet).
+- ``page`` (per test): a fresh browser context whose relative URLs go to the live server; it
+  records console errors and uncaught page errors in ``page_errors``.
+- ``screenshot``: saves PNGs under ``test-output/e2e/`` at the repository root.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import uvicorn
+from playwright.sync_api import (
+    Browser,
+    ConsoleMessage,
+    Error,
+    Page,
+    ViewportSize,
+    sync_playwright,
+)
+
+from backend.service.app import FRONTEND_DIST, create_app
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+OUTPUT_DIR = REPO_ROOT / "test-output" / "e2e"
+CHROMIUM = Path("/usr/bin/chromium")
+
+# The machine has no internet: keep Chromium from phoning home (updates, sync, pings), which
+# would only slow it down. Playwright 1.65 passes most of these itself; they are listed so that
+# the tests do not depend on its defaults. --no-sandbox: the tests run as root in a container.
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-dev-shm-usage",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-default-apps",
+    "--disable-domain-reliability",
+    "--disable-sync",
+    "--metrics-recording-only",
+    "--no-first-run",
+    "--no-default-browser-check",
+    "--no-pings",
+]
+VIEWPORT: ViewportSize = {"width": 1280, "height": 800}
+SERVER_START_TIMEOUT_S = 15.0
+
+
+@dataclass(frozen=True)
+class LiveServer:
+    url: str
+    data_dir: Path
+
+
+def _bind_free_port() -> socket.socket:
+    """A listening-ready socket on 127.0.0.1 and a free port, handed to uvicorn (no race)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind(("127.0.0.1", 0))
+    return sock
+
+
+@pytest.fixture(scope="session")
+def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    if not (FRONTEND_DIST / "index.html").is_file():
+        pytest.fail(
+            f"{FRONTEND_DIST / 'index.html'} is missing: the dashboard is not built. "
+            "Run `make setup` (or `cd frontend && npm ci && npm run build`).",
+            pytrace=False,
+        )
+    data_dir = tmp_path_factory.mktemp("e2e-data")
+    sock = _bind_free_port()
+    host, port = sock.getsockname()
+    config = uvicorn.Config(
+        create_app(data_dir),
+        host=host,
+        port=port,
+        ws="websockets-sansio",
+        log_level="warning",
+    )
+    server = uvicorn.Server(config)
+    thread = threading.Thread(
+        target=server.run, kwargs={"sockets": [sock]}, name="e2e-uvicorn", daemon=True
+    )
+    thread.start()
+    try:
+        thread.join(0.05)
+        waited = 0.05
+        while not server.started:
+            if not thread.is_alive():
+                pytest.fail("the e2e server stopped while starting; see the log above")
+            if waited > SERVER_START_TIMEOUT_S:
+                pytest.fail(f"the e2e server did not start within {SERVER_START_TIMEOUT_S} s")
+            thread.join(0.05)
+            waited += 0.05
+        yield LiveServer(url=f"http://{host}:{port}", data_dir=data_dir)
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        sock.close()
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Browser]:
+    if not CHROMIUM.is_file():
+        pytest.fail(
+            f"{CHROMIUM} is missing: the browser tests drive Debian's Chromium. "
+            "Run `make setup`, which installs it (apt-get install chromium).",
+            pytrace=False,
+        )
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
+        )
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+@pytest.fixture
+def page_errors() -> list[str]:
+    """Console errors and uncaught exceptions of the test's page; tests may assert it is empty."""
+    return []
+
+
+@pytest.fixture
+def page(browser: Browser, live_server: LiveServer, page_errors: list[str]) -> Iterator[Page]:
+    context = browser.new_context(base_url=live_server.url, viewport=VIEWPORT)
+    context.set_default_timeout(10_000)
+    page = context.new_page()
+
+    def on_console(message: ConsoleMessage) -> None:
+        if message.type == "error":
+            page_errors.append(f"console: {message.text}")
+
+    def on_page_error(error: Error) -> None:
+        page_errors.append(f"page error: {error.message}")
+
+    page.on("console", on_console)
+    page.on("pageerror", on_page_error)
+    try:
+        yield page
+    finally:
+        context.close()
+
+
+@pytest.fixture
+def screenshot(page: Page, request: pytest.FixtureRequest) -> Callable[[str], Path]:
+    """``screenshot("name")`` saves the page as test-output/e2e/<test>-<name>.png."""
+
+    def take(name: str) -> Path:
+        OUTPUT_DIR.mkdir(parents=True, exist_ok=True)
+        test_name = request.node.name.replace("/", "_").replace("[", "-").rstrip("]")
+        path = OUTPUT_DIR / f"{test_name}-{name}.png"
+        page.screenshot(path=path, full_page=True)
+        return path
+
+    return take
