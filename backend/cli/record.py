@@ -20,11 +20,19 @@ from backend.sim.world import WorldError, load_world
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--world", type=Path, required=True, help="world YAML, e.g. sim_worlds/arena.yaml")
+    parser.add_argument(
+        "--world", type=Path, required=True, help="world YAML, e.g. sim_worlds/arena.yaml"
+    )
     parser.add_argument("--policy", choices=POLICY_NAMES, default="wall-follow")
-    parser.add_argument("--steps", type=int, default=200, help="number of scans to record (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="seed for every random draw (default 0)")
-    parser.add_argument("--sensor", choices=SENSOR_KINDS, default="ir", help="range sensor (default: ir)")
+    parser.add_argument(
+        "--steps", type=int, default=200, help="number of scans to record (default 200)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed for every random draw (default 0)"
+    )
+    parser.add_argument(
+        "--sensor", choices=sorted(SENSOR_KINDS), default="ir", help="range sensor (default: ir)"
+    )
     parser.add_argument(
         "--keys",
         default="",
@@ -59,5 +67,8 @@ def run(args: argparse.Namespace) -> int:
     with args.out.open("w", encoding="utf-8") as stream:
         writer = LogWriter(stream, header)
         steps = run_policy(link, policy, args.steps, on_observation=writer.write)
-    print(f"wrote {steps} steps to {args.out} ({link.bump_count} moves ended at a wall)", file=sys.stderr)
+    print(
+        f"wrote {steps} steps to {args.out} ({link.bump_count} moves ended at a wall)",
+        file=sys.stderr,
+    )
     return 0

@@ -44,17 +44,22 @@ class SimLink:
         ranges = np.asarray(self.ev3.scan(), dtype=np.float64)
         return Observation(
             t=t,
-            odom=self._odometry.update(*self.ev3.encoder_counts),
+            odom=self._odometry.pose,
             ranges_m=ranges,
             truth=self.ev3.true_pose,
         )
 
     def move(self, distance_m: float) -> None:
-        if self.ev3.move(distance_m):
-            self.bump_count += 1
+        self._after_command(self.ev3.move(distance_m))
 
     def rotate(self, angle_rad: float) -> None:
-        if self.ev3.rotate(angle_rad):
+        self._after_command(self.ev3.rotate(angle_rad))
+
+    def _after_command(self, bumped: bool) -> None:
+        # Integrate after every command: a move and a turn read together would be taken
+        # for one arc. The real EV3 link does the same with its stream of encoder readings.
+        self._odometry.update(*self.ev3.encoder_counts)
+        if bumped:
             self.bump_count += 1
 
     def stop(self) -> None:

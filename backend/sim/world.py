@@ -26,6 +26,9 @@ from scipy import ndimage
 
 from backend.slam.pose import Pose, wrap_angle
 
+BUNDLED_WORLDS_DIR = Path(__file__).resolve().parents[2] / "sim_worlds"
+"""The labyrinths that ship with the project, each an image and its YAML."""
+
 MAX_IMAGE_SIDE_PX = 4096
 """Largest accepted image side; keeps the occupancy grid and its distance transform small."""
 MAX_IMAGE_BYTES = 10 * 1024 * 1024

@@ -13,7 +13,14 @@ OBSERVATION = Observation(t=0.0, odom=Pose(0.0, 0.0, 0.0), ranges_m=np.full(36, 
 
 @pytest.mark.parametrize(
     ("key", "command"),
-    [("w", "forward"), ("S", "back"), ("a", "left"), ("d", "right"), ("ArrowUp", "forward"), ("left", "left")],
+    [
+        ("w", "forward"),
+        ("S", "back"),
+        ("a", "left"),
+        ("d", "right"),
+        ("ArrowUp", "forward"),
+        ("left", "left"),
+    ],
 )
 def test_keys_map_to_commands(key: str, command: str) -> None:
     assert command_for_key(key) == command

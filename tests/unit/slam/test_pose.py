@@ -7,7 +7,12 @@ from backend.slam.pose import Pose, compose, relative, wrap_angle
 
 @pytest.mark.parametrize(
     ("angle", "expected"),
-    [(0.0, 0.0), (math.pi / 2, math.pi / 2), (3 * math.pi / 2, -math.pi / 2), (-3 * math.pi, -math.pi)],
+    [
+        (0.0, 0.0),
+        (math.pi / 2, math.pi / 2),
+        (3 * math.pi / 2, -math.pi / 2),
+        (-3 * math.pi, -math.pi),
+    ],
 )
 def test_wrap_angle_folds_into_half_open_interval(angle: float, expected: float) -> None:
     assert wrap_angle(angle) == pytest.approx(expected)

@@ -1,0 +1,54 @@
+"""A robot link that plays back a recorded log: the same interface as the simulator and the EV3.
+
+``scan()`` returns the next logged observation; moves and turns are ignored
+(the log already contains where the robot went). When the log is exhausted
+``scan()`` raises LinkError, which ends a replay session.
+"""
+
+from __future__ import annotations
+
+from backend.links.base import LinkError
+from backend.logs.base import RecordedLog
+from backend.slam.geometry import RobotGeometry, SensorGeometry
+from backend.slam.observation import Observation
+
+
+class ReplayLink:
+    """A RobotLink over a RecordedLog."""
+
+    def __init__(self, log: RecordedLog) -> None:
+        self._log = log
+        self._robot = log.header.robot if log.header.robot is not None else RobotGeometry()
+        self.steps_read = 0
+
+    @property
+    def sensor(self) -> SensorGeometry:
+        return self._log.header.sensor
+
+    @property
+    def robot(self) -> RobotGeometry:
+        return self._robot
+
+    def scan(self) -> Observation:
+        """The next logged step; LogFormatError passes through with its line number."""
+        try:
+            observation = next(self._log.steps)
+        except StopIteration:
+            raise LinkError(f"the log has no more steps (it had {self.steps_read})") from None
+        self.steps_read += 1
+        return observation
+
+    def move(self, distance_m: float) -> None:
+        """A replay cannot drive: the log decides where the robot goes."""
+
+    def rotate(self, angle_rad: float) -> None:
+        """A replay cannot turn: the log decides where the robot goes."""
+
+    def stop(self) -> None:
+        """Nothing moves."""
+
+    def close(self) -> None:
+        """Stop reading; the log's file is closed when its iterator is released."""
+        close = getattr(self._log.steps, "close", None)
+        if close is not None:
+            close()
