@@ -24,7 +24,9 @@ SUITES = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("BENCHMARKS.md"), help="Markdown file to write")
+    parser.add_argument(
+        "--out", type=Path, default=Path("BENCHMARKS.md"), help="Markdown file to write"
+    )
     parser.add_argument(
         "--only", choices=sorted(SUITES), action="append", help="run only this suite (repeatable)"
     )

@@ -27,7 +27,9 @@ class WheelOdometry:
         start: Pose = Pose(0.0, 0.0, 0.0),
     ) -> None:
         if wheel_diameter_m <= 0 or axle_track_m <= 0 or counts_per_rev <= 0:
-            raise ValueError("wheel diameter, axle track and counts per revolution must be positive")
+            raise ValueError(
+                "wheel diameter, axle track and counts per revolution must be positive"
+            )
         self.metres_per_count = math.pi * wheel_diameter_m / counts_per_rev
         self.axle_track_m = axle_track_m
         self.pose = start
