@@ -6,11 +6,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from backend.cli import bench, record, serve
+from backend.cli import bench, record, serve, slam
 
 COMMANDS = {
     "serve": (serve, "serve the dashboard and its API"),
     "record": (record, "drive the simulated EV3 with a policy and write a JSON Lines log"),
+    "slam": (slam, "run SLAM offline on a recorded log and write the map and trajectory"),
     "bench": (bench, "measure speed and accuracy and write BENCHMARKS.md"),
 }
 

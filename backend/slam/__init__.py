@@ -1,1 +1,27 @@
-"""The SLAM algorithm: pure numpy, no web framework and no asyncio."""
+"""The SLAM algorithm: pure numpy, no web framework and no asyncio.
+
+Read it in this order, like a textbook chapter (Thrun, Burgard, Fox,
+*Probabilistic Robotics*):
+
+``pose``, ``geometry``, ``observation``, ``odometry``
+    poses and SE(2) algebra, the sensor and robot, one step of data, wheel odometry;
+``motion_model``
+    the odometry motion model with its four noise parameters (ch. 5.4);
+``tile_map``
+    log-odds maps in copy-on-write tiles under a growing quadtree root;
+``occupancy_mapping``
+    exact ray traversal and the inverse sensor model (ch. 9), with the two-hit rule;
+``likelihood_field``
+    the end-point measurement model, vectorised over particles x beams (ch. 6.4);
+``scan_matcher``
+    GMapping's hill-climbing proposal, used for laser logs;
+``resampling``
+    systematic resampling and the effective sample size (ch. 4.3);
+``trajectory``
+    particle paths through resampling, from parent pointers;
+``grid_map``
+    a dense snapshot of a map for exports;
+``engine``
+    the Rao-Blackwellized particle filter that ties them together (ch. 13),
+    ``SlamSettings``, ``SlamEngine``, ``SlamEstimate``.
+"""

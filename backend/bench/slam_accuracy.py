@@ -1,0 +1,386 @@
+"""SLAM accuracy, speed and memory: simulated EV3 runs and the Intel Research Lab log.
+
+``run(quick)`` returns a Markdown section for BENCHMARKS.md:
+
+* **Simulated EV3** (36 IR beams, 0.7 m): runs recorded with the wall-following
+  policy in the bundled worlds; dead reckoning, single-map mode and the RBPF
+  with 30 and 100 particles side by side on the same recordings. ATE is the RMS
+  position error of the final best trajectory after SE(2) alignment to the
+  truth; map precision is the share of occupied cells within 5 cm of a true
+  wall (the map placed at the true start pose, moved by the same alignment).
+* **Intel Research Lab** (CARMEN, 910 scans of 180 beams): the FLASER poses of the
+  corrected log are a reference from a well-tuned RBPF, not ground truth. We
+  report ATE against it and the relative pose error between consecutive scans
+  (Kümmerle et al. 2009), next to the raw odometry's, for the full 180 beams and
+  for an EV3-like cut (every 10th beam, ranges clipped to 2.5 m).
+* **BreezySLAM exp1.dat** (682 beams, no ground truth; full mode only): scans per
+  second of the RBPF with 30 particles.
+
+Scans per second count only ``engine.update`` (the map rebuild for export is
+separate), as medians over runs; machines are shared, so read them as ratios.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from backend.logs.datasets import BREEZY_EXP1, datasets_dir
+from backend.logs.datasets import INTEL_LOG as INTEL_LOG_NAME
+from backend.sim.world import BUNDLED_WORLDS_DIR, World
+from backend.slam.engine import SlamEngine, SlamSettings
+from backend.slam.geometry import SensorGeometry
+from backend.slam.observation import Observation
+from backend.slam.pose import Pose, compose, relative
+
+INTEL_LOG = datasets_dir() / INTEL_LOG_NAME
+BREEZY_LOG = datasets_dir() / BREEZY_EXP1
+WORLDS_DIR = BUNDLED_WORLDS_DIR
+PRECISION_RADIUS_M = 0.05
+
+
+# ------------------------------------------------------------------ metrics
+
+
+def align_se2(est_xy: np.ndarray, ref_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R (2x2) and translation t minimising |R est + t - ref| (Umeyama, no scale)."""
+    mu_e, mu_r = est_xy.mean(axis=0), ref_xy.mean(axis=0)
+    h = (est_xy - mu_e).T @ (ref_xy - mu_r)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ np.diag([1.0, d]) @ u.T
+    return rotation, mu_r - rotation @ mu_e
+
+
+def ate_m(est_xy: np.ndarray, ref_xy: np.ndarray) -> float:
+    """Absolute trajectory error: RMS position error after SE(2) alignment."""
+    rotation, shift = align_se2(est_xy, ref_xy)
+    aligned = est_xy @ rotation.T + shift
+    return float(np.sqrt(np.mean(np.sum((aligned - ref_xy) ** 2, axis=1))))
+
+
+def rpe(est: np.ndarray, ref: np.ndarray, step: int = 1) -> tuple[float, float]:
+    """Mean translational (m) and rotational (rad) error of relative motions i -> i + step."""
+
+    def relative_motion(p: np.ndarray) -> np.ndarray:
+        a, b = p[:-step], p[step:]
+        c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+        dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        dth = np.mod(b[:, 2] - a[:, 2] + np.pi, 2 * np.pi) - np.pi
+        return np.column_stack([c * dx + s * dy, -s * dx + c * dy, dth])
+
+    e, r = relative_motion(est), relative_motion(ref)
+    trans = np.hypot(e[:, 0] - r[:, 0], e[:, 1] - r[:, 1])
+    rot = np.abs(np.mod(e[:, 2] - r[:, 2] + np.pi, 2 * np.pi) - np.pi)
+    return float(trans.mean()), float(rot.mean())
+
+
+# -------------------------------------------------------------------- runs
+
+
+@dataclass
+class RunResult:
+    trajectory: np.ndarray  # (K, 4) t, x, y, theta in the map frame
+    scans_per_second: float
+    memory_per_particle_bytes: float
+    engine: SlamEngine | None
+
+
+def run_engine(
+    sensor: SensorGeometry, settings: SlamSettings, observations: Sequence[Observation]
+) -> RunResult:
+    engine = SlamEngine(sensor, settings)
+    started = time.perf_counter()
+    for observation in observations:
+        engine.update(observation)
+    seconds = time.perf_counter() - started
+    return RunResult(
+        engine.best_trajectory(),
+        len(observations) / seconds,
+        engine.memory_bytes_per_particle(),
+        engine,
+    )
+
+
+def dead_reckoning(observations: Sequence[Observation]) -> RunResult:
+    first = observations[0].odom
+    rows = [(o.t, *relative(first, o.odom)) for o in observations]
+    return RunResult(np.array(rows, dtype=np.float64), math.inf, 0.0, None)
+
+
+VARIANTS: tuple[tuple[str, dict[str, object] | None], ...] = (
+    ("dead reckoning", None),
+    ("single map, 30 particles", {"mode": "single", "particles": 30}),
+    ("RBPF, 30 particles", {"particles": 30}),
+    ("RBPF, 100 particles", {"particles": 100}),
+)
+
+
+# ------------------------------------------------------------ simulated EV3
+
+
+def record_sim_run(
+    world_yaml: Path, steps: int, seed: int
+) -> tuple[SensorGeometry, list[Observation], World]:
+    """Drive the virtual EV3 with the wall-following policy; the observations carry the truth."""
+    from backend.explore.policy import run_policy
+    from backend.explore.registry import make_policy
+    from backend.links.sim_link import open_sim_link
+    from backend.sim.world import load_world
+
+    world = load_world(world_yaml)
+    link = open_sim_link(world, sensor_kind="ir", seed=seed)
+    policy = make_policy("wall-follow", link.sensor, link.robot, finish_when_idle=True)
+    observations: list[Observation] = []
+    run_policy(link, policy, steps, on_observation=observations.append)
+    return link.sensor, observations, world
+
+
+def map_precision(
+    engine: SlamEngine,
+    world: World,
+    start: Pose,
+    alignment: tuple[np.ndarray, np.ndarray] | None = None,
+) -> float:
+    """Share of occupied map cells within PRECISION_RADIUS_M of a true wall.
+
+    The map is placed at the true start pose and then moved by ``alignment``
+    (the SE(2) alignment of the trajectory used for the ATE), so that a map
+    that is right but turned by an early heading error is judged by its shape.
+    """
+    grid = engine.best_map()
+    points = grid.occupied_points_m()
+    if len(points) == 0:
+        return float("nan")
+    c, s = math.cos(start.theta), math.sin(start.theta)
+    wx = start.x + c * points[:, 0] - s * points[:, 1]
+    wy = start.y + s * points[:, 0] + c * points[:, 1]
+    if alignment is not None:
+        rotation, shift = alignment
+        wx, wy = (np.column_stack([wx, wy]) @ rotation.T + shift).T
+    occupied = np.asarray(world.occupied).astype(bool)
+    distance_m = ndimage.distance_transform_edt(np.logical_not(occupied)) * world.resolution_m
+    rows, cols = world.cell_of(wx, wy)
+    inside = (rows >= 0) & (rows < occupied.shape[0]) & (cols >= 0) & (cols < occupied.shape[1])
+    near = np.zeros(len(points), dtype=bool)
+    near[inside] = distance_m[rows[inside], cols[inside]] <= PRECISION_RADIUS_M
+    return float(near.mean())
+
+
+def sim_section(quick: bool) -> list[str]:
+    worlds = ["labyrinth"] if quick else ["arena", "labyrinth", "loops", "office"]
+    seeds = [1] if quick else [1, 2, 3]
+    steps = 150 if quick else 300
+    table: dict[str, dict[str, list[float]]] = {name: {} for name, _ in VARIANTS}
+    per_world: dict[str, dict[str, list[float]]] = {}
+    for world_name in worlds:
+        for seed in seeds:
+            sensor, observations, world = record_sim_run(
+                WORLDS_DIR / f"{world_name}.yaml", steps, seed
+            )
+            truth = np.array([o.truth for o in observations if o.truth is not None])
+            if len(truth) != len(observations):
+                raise RuntimeError("simulated observations must carry the truth")
+            start = Pose(*truth[0])
+            for name, overrides in VARIANTS:
+                if overrides is None:
+                    result = dead_reckoning(observations)
+                else:
+                    settings = replace(SlamSettings.for_sensor(sensor), seed=seed, **overrides)  # type: ignore[arg-type]
+                    result = run_engine(sensor, settings, observations)
+                traj = result.trajectory
+                # The map frame is the first (true) pose: place the estimate in the world.
+                world_xy = np.array([compose(start, Pose(x, y, th))[:2] for _, x, y, th in traj])
+                row = table[name]
+                ate = ate_m(world_xy, truth[:, :2])
+                row.setdefault("ate", []).append(ate)
+                per_world.setdefault(world_name, {}).setdefault(name, []).append(ate)
+                if result.engine is not None:
+                    alignment = align_se2(world_xy, truth[:, :2])
+                    row.setdefault("precision", []).append(
+                        map_precision(result.engine, world, start, alignment)
+                    )
+                    row.setdefault("sps", []).append(result.scans_per_second)
+                    row.setdefault("mem", []).append(result.memory_per_particle_bytes)
+    lines = [
+        f"### Simulated EV3 (36 IR beams, 0.7 m, 1 cm cells): {', '.join(worlds)}; "
+        f"{len(seeds)} seed(s), {steps} wall-following scans each",
+        "",
+        "| variant | ATE mean (cm) | ATE worst (cm) | map precision (mean) | scans/s (median) | map memory per particle (KiB) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, _ in VARIANTS:
+        row = table[name]
+        ates = row["ate"]
+        precision = row.get("precision")
+        sps = row.get("sps")
+        mem = row.get("mem")
+        lines.append(
+            f"| {name} | {100 * statistics.mean(ates):.1f} | {100 * max(ates):.1f} | "
+            f"{_fmt(precision, '{:.3f}', statistics.mean)} | {_fmt(sps, '{:.0f}', statistics.median)} | "
+            f"{_fmt(mem, '{:.1f}', lambda v: statistics.mean(v) / 1024)} |"
+        )
+    lines += [
+        "",
+        "ATE mean (cm) per world:",
+        "",
+        "| world | " + " | ".join(name for name, _ in VARIANTS) + " |",
+        "|---|" + "---|" * len(VARIANTS),
+    ]
+    for world_name, rows in per_world.items():
+        cells = " | ".join(f"{100 * statistics.mean(rows[name]):.1f}" for name, _ in VARIANTS)
+        lines.append(f"| {world_name} | {cells} |")
+    return lines
+
+
+def _fmt(values: list[float] | None, pattern: str, reduce: object) -> str:
+    if not values:
+        return "—"
+    return pattern.format(reduce(values))  # type: ignore[operator]
+
+
+# -------------------------------------------------------------------- Intel
+
+
+def intel_observations(limit: int | None) -> tuple[SensorGeometry, list[Observation], np.ndarray]:
+    from backend.logs.carmen import read_carmen_reference_poses
+    from backend.logs.open_log import open_log
+
+    log = open_log(INTEL_LOG)
+    observations = []
+    for observation in log.steps:
+        observations.append(observation)
+        if limit is not None and len(observations) >= limit:
+            break
+    reference = read_carmen_reference_poses(INTEL_LOG)[: len(observations)]
+    if [t for t, _ in reference] != [o.t for o in observations]:
+        raise RuntimeError("reference poses do not match the scans one to one")
+    return log.header.sensor, observations, np.array([p for _, p in reference], dtype=np.float64)
+
+
+def ev3_like_cut(
+    sensor: SensorGeometry,
+    observations: Sequence[Observation],
+    stride: int = 10,
+    clip_m: float = 2.5,
+) -> tuple[SensorGeometry, list[Observation]]:
+    """Every ``stride``-th beam, ranges at or beyond ``clip_m`` dropped to "no return"."""
+    cut_sensor = replace(
+        sensor,
+        kind="ev3-like",
+        beam_angles_rad=sensor.beam_angles_rad[::stride],
+        max_range_m=clip_m,
+    )
+    cut = []
+    for o in observations:
+        ranges = np.array(o.ranges_m[::stride], dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            ranges[ranges >= clip_m] = np.nan
+        cut.append(Observation(o.t, o.odom, ranges, o.truth))
+    return cut_sensor, cut
+
+
+def reference_in_map_frame(reference: np.ndarray) -> np.ndarray:
+    """The reference re-expressed relative to its first pose (our map frame convention)."""
+    first = Pose(*reference[0])
+    return np.array([relative(first, Pose(*p)) for p in reference], dtype=np.float64)
+
+
+def intel_section(quick: bool) -> list[str]:
+    if not INTEL_LOG.exists():
+        return ["### Intel Research Lab", "", f"(skipped: {INTEL_LOG} not found)"]
+    limit = 250 if quick else None
+    sensor, observations, reference = intel_observations(limit)
+    ref = reference_in_map_frame(reference)
+    laser = SlamSettings.for_sensor(sensor)
+    cut_sensor, cut = ev3_like_cut(sensor, observations)
+    cases: list[tuple[str, SensorGeometry, list[Observation], dict[str, object] | None]] = [
+        ("raw odometry", sensor, observations, None),
+        (
+            "single map, 30 particles, 180 beams",
+            sensor,
+            observations,
+            {"mode": "single", "particles": 30},
+        ),
+        ("RBPF, 30 particles, 180 beams", sensor, observations, {"particles": 30}),
+    ]
+    if not quick:
+        cases.append(("RBPF, 100 particles, 180 beams", sensor, observations, {"particles": 100}))
+    cases += [
+        (
+            "single map, 30 particles, EV3-like cut",
+            cut_sensor,
+            cut,
+            {"mode": "single", "particles": 30},
+        ),
+        ("RBPF, 30 particles, EV3-like cut", cut_sensor, cut, {"particles": 30}),
+    ]
+    duration_s = observations[-1].t - observations[0].t
+    lines = [
+        f"### Intel Research Lab (CARMEN, {len(observations)} scans over {duration_s:.0f} s of log, "
+        f"{laser.resolution_m * 100:.0f} cm cells); reference = the corrected log's FLASER poses",
+        "",
+        "EV3-like cut: every 10th beam (18 over 180°), ranges clipped to 2.5 m.",
+        "",
+        "| variant | ATE (m) | RPE consecutive, trans (cm) | RPE rot (deg) | scans/s | map memory per particle (KiB) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, case_sensor, case_obs, overrides in cases:
+        if overrides is None:
+            result = dead_reckoning(case_obs)
+        else:
+            settings = replace(laser, **overrides)  # type: ignore[arg-type]
+            if case_sensor is not sensor:
+                settings = replace(settings, free_range_m=None)
+            result = run_engine(case_sensor, settings, case_obs)
+        est = result.trajectory[:, 1:]
+        trans, rot = rpe(est, ref)
+        sps = "—" if result.engine is None else f"{result.scans_per_second:.0f}"
+        mem = "—" if result.engine is None else f"{result.memory_per_particle_bytes / 1024:.1f}"
+        lines.append(
+            f"| {name} | {ate_m(est[:, :2], ref[:, :2]):.3f} | {100 * trans:.1f} | "
+            f"{math.degrees(rot):.2f} | {sps} | {mem} |"
+        )
+    return lines
+
+
+def breezy_section() -> list[str]:
+    """BreezySLAM's exp1.dat (682 beams, wheel ticks, no ground truth): speed only."""
+    from backend.logs.open_log import open_log
+
+    if not BREEZY_LOG.exists():
+        return []
+    log = open_log(BREEZY_LOG)
+    observations = list(log.steps)
+    settings = replace(SlamSettings.for_sensor(log.header.sensor), particles=30)
+    result = run_engine(log.header.sensor, settings, observations)
+    return [
+        f"### BreezySLAM exp1.dat ({len(observations)} scans of {log.header.sensor.beam_count} beams)",
+        "",
+        f"RBPF, 30 particles: {result.scans_per_second:.0f} scans/s "
+        f"(map memory per particle {result.memory_per_particle_bytes / 1024:.1f} KiB). "
+        "No ground truth; see the map with `python -m backend slam` on the file.",
+    ]
+
+
+def run(quick: bool = False) -> str:
+    """The ``## SLAM engine`` section of BENCHMARKS.md."""
+    started = time.perf_counter()
+    paragraphs = (__doc__ or "").split("\n\n")[1:]
+    about = "\n\n".join(p.strip() for p in paragraphs if not p.startswith("``run("))
+    lines = ["## SLAM engine", "", about, ""]
+    lines += [*sim_section(quick), ""]
+    lines += [*intel_section(quick), ""]
+    if not quick:
+        lines += [*breezy_section(), ""]
+    lines.append(
+        f"(this section took {time.perf_counter() - started:.0f} s{', quick mode' if quick else ''})"
+    )
+    return "\n".join(lines) + "\n"

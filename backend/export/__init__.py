@@ -1,0 +1,4 @@
+"""Map and trajectory files (ROS map_server PGM + YAML, PNG, .npy, the seed's quads tree, CSV).
+
+This package sits above ``backend.slam`` and may use Pillow and quads.
+"""

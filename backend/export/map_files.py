@@ -1,0 +1,187 @@
+"""Writing a SLAM map and its trajectory in the formats users and tools read.
+
+Every format exists twice: a function returning the bytes (the service serves
+downloads from memory) and :func:`export_all`, which writes them all into a
+directory, each file atomically (temporary file, then ``os.replace``) so a
+reader never sees half a map.
+
+All maps are in the SLAM map frame (the first pose is the origin); images are
+rows-down with the map's +y up, and ``origin`` is the lower-left corner of the
+lower-left pixel, as ROS map_server expects. Files:
+
+``map.pgm`` + ``map.yaml``
+    ROS map_server, trinary: 0 occupied, 254 free, 205 unknown; YAML keys
+    ``image, resolution, origin, negate: 0, occupied_thresh: 0.65,
+    free_thresh: 0.196, mode: trinary``.
+``map.png``
+    A greyscale picture: 255 * (1 - p(occupied)) where observed (white free,
+    black walls), 205 where unknown.
+``map.npy``
+    int8 matrix, rows-down, in the convention of ROS ``nav_msgs/OccupancyGrid``:
+    0 free, 100 occupied, -1 unknown (place it with map.yaml).
+``map_quadtree.pickle``
+    The seed's ``quads.QuadTree`` with one point per classified cell centre
+    (map-frame metres), ``data`` = ``"OCCUPIED"`` or ``"FREE"``; sized from the map
+    bounds because a quads tree cannot grow.
+``trajectory.csv``
+    ``t,x,y,theta``, one row per processed step, ``t`` as the log gave it.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import quads
+import yaml
+from PIL import Image
+
+from backend.slam.grid_map import OccupancyGrid
+
+PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
+NPY_OCCUPIED, NPY_FREE, NPY_UNKNOWN = 100, 0, -1
+OCCUPIED, FREE = "OCCUPIED", "FREE"
+QUADTREE_CAPACITY = 16
+FILE_NAMES = (
+    "map.pgm",
+    "map.yaml",
+    "map.png",
+    "map.npy",
+    "map_quadtree.pickle",
+    "trajectory.csv",
+)
+
+
+def trinary_image(grid: OccupancyGrid) -> np.ndarray:
+    """uint8 rows-down: 0 occupied, 254 free, 205 unknown."""
+    classes = grid.classes()
+    image = np.full(classes.shape, PGM_UNKNOWN, dtype=np.uint8)
+    image[classes == 0] = PGM_FREE
+    image[classes == 1] = PGM_OCCUPIED
+    return image
+
+
+def map_pgm_bytes(grid: OccupancyGrid) -> bytes:
+    """Binary PGM (P5, maxval 255) of the trinary image."""
+    image = trinary_image(grid)
+    rows, cols = image.shape
+    header = f"P5\n# ev3slam map, {grid.resolution_m} m/pixel\n{cols} {rows}\n255\n"
+    return header.encode("ascii") + image.tobytes()
+
+
+def map_yaml_text(grid: OccupancyGrid, image_name: str = "map.pgm") -> str:
+    """The ROS map_server YAML that places ``image_name`` in the SLAM map frame."""
+    fields = {
+        "image": image_name,
+        "resolution": float(grid.resolution_m),
+        "origin": [float(grid.origin_xy_m[0]), float(grid.origin_xy_m[1]), 0.0],
+        "negate": 0,
+        "occupied_thresh": 0.65,
+        "free_thresh": 0.196,
+        "mode": "trinary",
+    }
+    return yaml.safe_dump(fields, sort_keys=False, default_flow_style=None)
+
+
+def map_png_bytes(grid: OccupancyGrid) -> bytes:
+    """Greyscale PNG: white free, black occupied, grey (205) unknown."""
+    image = np.rint(255.0 * (1.0 - grid.probability())).astype(np.uint8)
+    image[grid.log_odds == 0.0] = PGM_UNKNOWN
+    buffer = io.BytesIO()
+    Image.fromarray(image).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def map_matrix(grid: OccupancyGrid) -> np.ndarray:
+    """int8 rows-down: 0 free, 100 occupied, -1 unknown."""
+    classes = grid.classes()
+    matrix = np.full(classes.shape, NPY_UNKNOWN, dtype=np.int8)
+    matrix[classes == 0] = NPY_FREE
+    matrix[classes == 1] = NPY_OCCUPIED
+    return matrix
+
+
+def map_npy_bytes(grid: OccupancyGrid) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, map_matrix(grid), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def map_quadtree(grid: OccupancyGrid, include_free: bool = True) -> quads.QuadTree:
+    """A quads tree of the classified cell centres, sized from the map's bounds.
+
+    quads cannot grow (an insert outside raises ValueError), so the tree spans
+    the whole grid; cell centres are distinct, so no point is inserted twice
+    (repeated coordinates beyond ``capacity`` would recurse without end), and
+    ``data=`` is passed explicitly because quads drops a Point's own data.
+    """
+    rows, cols = grid.shape
+    # A square root of 2^k cells from the grid's lower-left corner: every subdivision line
+    # then falls on a cell edge, half a cell away from any point, so float rounding in
+    # quads' child bounds can never put a point outside the child that receives it.
+    side_m = grid.resolution_m * 2 ** max(1, int(np.ceil(np.log2(max(rows, cols, 1)))))
+    centre = (grid.origin_xy_m[0] + side_m / 2.0, grid.origin_xy_m[1] + side_m / 2.0)
+    tree = quads.QuadTree(centre, side_m, side_m, capacity=QUADTREE_CAPACITY)
+    for label, points in ((OCCUPIED, grid.occupied_points_m()), (FREE, grid.free_points_m())):
+        if label == FREE and not include_free:
+            continue
+        for x, y in points.tolist():
+            tree.insert((x, y), data=label)
+    return tree
+
+
+def map_quadtree_bytes(grid: OccupancyGrid, include_free: bool = True) -> bytes:
+    return pickle.dumps(map_quadtree(grid, include_free), protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def trajectory_csv_text(trajectory: np.ndarray) -> str:
+    """``t,x,y,theta`` rows; floats written with repr, so values round-trip exactly."""
+    lines = ["t,x,y,theta"]
+    for t, x, y, theta in np.asarray(trajectory, dtype=np.float64).reshape(-1, 4).tolist():
+        lines.append(f"{t!r},{x!r},{y!r},{theta!r}")
+    return "\n".join(lines) + "\n"
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same directory and os.replace."""
+    path = Path(path)
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(descriptor, "wb") as stream:
+            stream.write(data)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def export_bytes(grid: OccupancyGrid, trajectory: np.ndarray | None = None) -> dict[str, bytes]:
+    """Every file's name and content, in memory."""
+    traj = grid.trajectory if trajectory is None else trajectory
+    return {
+        "map.pgm": map_pgm_bytes(grid),
+        "map.yaml": map_yaml_text(grid, "map.pgm").encode("utf-8"),
+        "map.png": map_png_bytes(grid),
+        "map.npy": map_npy_bytes(grid),
+        "map_quadtree.pickle": map_quadtree_bytes(grid),
+        "trajectory.csv": trajectory_csv_text(traj).encode("utf-8"),
+    }
+
+
+def export_all(
+    grid: OccupancyGrid, out_dir: str | Path, trajectory: np.ndarray | None = None
+) -> dict[str, Path]:
+    """Write all files of :data:`FILE_NAMES` into ``out_dir`` (created if needed)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = {}
+    for name, data in export_bytes(grid, trajectory).items():
+        write_atomic(out / name, data)
+        written[name] = out / name
+    return written

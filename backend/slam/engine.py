@@ -1,0 +1,523 @@
+"""The SLAM engine: a Rao-Blackwellized particle filter (FastSLAM 1.0 with occupancy grids).
+
+Each particle is a pose hypothesis with its own map (Probabilistic Robotics,
+ch. 13). One call to :meth:`SlamEngine.update` per observation runs the
+textbook loop:
+
+1. **predict**: move every particle by a sample of the odometry motion model
+   (``motion_model``) for the odometry change since the last step, and for
+   laser logs climb to the best local fit of the scan (``scan_matcher``);
+2. **weight**: multiply each weight by the likelihood of the scan in that
+   particle's map (``likelihood_field``: end points near obstacles, and for
+   the short IR range also no-return beams that would have crossed a wall);
+3. **map**: add the scan's hits to each particle's map from its own pose
+   (``occupancy_mapping`` into ``tile_map``'s copy-on-write tiles);
+4. **resample** when the effective sample size drops below a threshold
+   (``resampling``); maps are shared by reference, not copied.
+
+Design choice (from the feasibility prototype, DESIGN.md): a particle's map
+holds only *hits*. The likelihood field needs obstacles only, and free-space
+updates for every particle were two thirds of the time. Free space is drawn
+once per step from the best particle's pose into one shared free layer, and
+the exports rebuild the whole map (hits and free space) along the best
+particle's trajectory.
+
+``mode="single"`` is the seed's approach for comparison: the particles still
+filter the pose, but there is one map, updated from the best pose.
+
+API (stable; the live service and the offline runner call it):
+
+    engine = SlamEngine(sensor, SlamSettings.for_sensor(sensor, particles=100))
+    estimate = engine.update(observation)    # -> SlamEstimate, once per scan
+    grid = engine.best_map()                 # -> OccupancyGrid (dense, rows-down, + trajectory)
+    engine.memory_bytes_per_particle()
+
+Frames: the first observation's odometry pose is the map frame's origin
+(0, 0, 0); every pose the engine returns is in that map frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from backend.slam.geometry import SensorGeometry
+from backend.slam.grid_map import OccupancyGrid
+from backend.slam.likelihood_field import LikelihoodField
+from backend.slam.motion_model import OdometryMotionModel, decompose
+from backend.slam.observation import Observation
+from backend.slam.occupancy_mapping import (
+    InverseSensorModel,
+    beam_endpoints,
+    display_bytes,
+    free_cells,
+    integrate_hits,
+    returned_beams,
+)
+from backend.slam.pose import Pose, compose, relative
+from backend.slam.resampling import (
+    effective_sample_size,
+    normalise_log_weights,
+    systematic_resample,
+)
+from backend.slam.scan_matcher import ScanMatcher
+from backend.slam.tile_map import TiledMaps
+from backend.slam.trajectory import AncestryTrajectories
+
+MODES = ("rbpf", "single")
+LASER_WORDS = ("lidar", "laser", "sick", "hokuyo", "urg", "flaser", "carmen")
+
+
+def is_laser(sensor: SensorGeometry) -> bool:
+    """A scanning laser rather than the EV3's turret: by name, beam count or range."""
+    kind = sensor.kind.lower()
+    return (
+        any(w in kind for w in LASER_WORDS) or sensor.beam_count >= 90 or sensor.max_range_m > 3.0
+    )
+
+
+@dataclass(frozen=True)
+class SlamSettings:
+    """Every parameter of the engine, with defaults for the EV3's 36-beam IR scan at 1 cm."""
+
+    particles: int = 100  # 30 and 100 did about equally well (prototype and benchmark)
+    mode: str = "rbpf"  # "rbpf": a map per particle; "single": one map, the seed's way
+    resolution_m: float = 0.01  # 1 cm cells for EV3 mazes; 5 cm for laser logs (for_sensor)
+    tile_size_cells: int = 32  # smaller tiles: cheaper copy-on-write, larger tables
+    # Odometry motion model (variance form, see motion_model); close to the true odometry noise
+    # (the simulated EV3 slips about 2 % and drifts 0.02 rad/m; 3 % beat 5 % there).
+    alpha_rot_from_rot: float = 0.03**2
+    alpha_rot_from_trans: float = 0.03**2
+    alpha_trans_from_trans: float = 0.03**2
+    alpha_trans_from_rot: float = 0.01**2
+    # Likelihood field; sigma None means max(sensor noise, cell size). A gain below one tempers
+    # the weights (beams are not independent); 0.5 beat 1.0 and 0.3 on the synthetic room.
+    sigma_m: float | None = None
+    window_cells: int = 2
+    z_rand: float = 0.05
+    max_beams: int = 60
+    likelihood_gain: float = 0.5
+    field_min_hits: int = 1  # hits before a cell attracts end points in the weighting
+    # Penalise maps with a wall across a beam that saw nothing (likelihood_field); on the
+    # simulated EV3 it took mean ATE from 3.2 to 2.9 cm and map precision from 0.94 to 0.97.
+    no_return_evidence: bool = True
+    # Inverse sensor model (occupancy_mapping.InverseSensorModel): the two-hit rule.
+    log_odds_hit: float = 0.85
+    log_odds_miss: float = -0.4
+    occupied_log_odds: float = 1.2
+    free_log_odds: float = -0.35
+    blocking_log_odds: float = 2.5
+    guard_cells: int = 2
+    free_range_m: float | None = None
+    hits_max_log_odds: float = 8.0
+    free_min_log_odds: float = -4.0
+    # Scan matching (GMapping's proposal): hill-climbing rounds per particle; 0 = off.
+    scan_match_iterations: int = 0
+    scan_match_beams: int = 30
+    scan_match_step_xy_m: float = 0.05
+    scan_match_step_theta_rad: float = 0.03
+    # Filter.
+    resample_threshold: float = 0.5  # resample when ESS < this x particles
+    # Process a scan only after this much travel or turning (GMapping's linearUpdate and
+    # angularUpdate); skipped scans still get a pose from odometry. 0: every scan.
+    min_travel_m: float = 0.0
+    min_turn_rad: float = 0.0
+    seed: int | None = 0
+
+    def __post_init__(self) -> None:
+        if self.particles < 1:
+            raise ValueError("particles must be at least 1")
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+        if not 0.0 <= self.resample_threshold <= 1.0:
+            raise ValueError("resample_threshold is a fraction of the particles, in [0, 1]")
+
+    @classmethod
+    def for_sensor(cls, sensor: SensorGeometry, **overrides: Any) -> SlamSettings:
+        """Defaults for a sensor: the EV3 values for short-range sensors, laser-log values
+        (5 cm cells, larger odometry noise, scan matching) for a lidar or a long range.
+
+        The laser values were tuned on the Intel Research Lab log (see the benchmark):
+        scan matching took ATE from 0.56 m to 0.08 m; sigma 5 cm with a 3 x 3 window beat
+        10 cm with 5 x 5 both in accuracy and speed."""
+        if is_laser(sensor):
+            base = cls(
+                particles=30,  # with scan matching, 30 did as well as 100 on Intel, 3x faster
+                resolution_m=0.05,
+                tile_size_cells=32,
+                alpha_rot_from_rot=0.1**2,
+                alpha_rot_from_trans=0.1**2,
+                alpha_trans_from_trans=0.1**2,
+                alpha_trans_from_rot=0.05**2,
+                sigma_m=0.05,
+                window_cells=1,
+                max_beams=60,
+                likelihood_gain=0.5,
+                free_range_m=20.0,
+                scan_match_iterations=8,
+                no_return_evidence=False,  # "no return" is 50 m away: too long to sample
+            )
+        else:
+            base = cls()
+        return replace(base, **overrides)
+
+    def motion_model(self) -> OdometryMotionModel:
+        return OdometryMotionModel(
+            self.alpha_rot_from_rot,
+            self.alpha_rot_from_trans,
+            self.alpha_trans_from_trans,
+            self.alpha_trans_from_rot,
+        )
+
+    def likelihood_field(self, sensor: SensorGeometry) -> LikelihoodField:
+        sigma = self.sigma_m
+        if sigma is None:
+            sigma = max(sensor.noise_sd_m, self.resolution_m)
+        return LikelihoodField(
+            sigma_m=sigma,
+            window_cells=self.window_cells,
+            z_rand=self.z_rand,
+            occupied_log_odds=(self.field_min_hits - 0.5) * self.log_odds_hit,
+            max_beams=self.max_beams,
+            gain=self.likelihood_gain,
+            no_return_step_m=1.5 * self.resolution_m if self.no_return_evidence else None,
+        )
+
+    def scan_matcher(self, sensor: SensorGeometry) -> ScanMatcher | None:
+        if self.scan_match_iterations <= 0:
+            return None
+        return ScanMatcher(
+            replace(self.likelihood_field(sensor), max_beams=self.scan_match_beams),
+            iterations=self.scan_match_iterations,
+            step_xy_m=self.scan_match_step_xy_m,
+            step_theta_rad=self.scan_match_step_theta_rad,
+        )
+
+    def inverse_sensor_model(self) -> InverseSensorModel:
+        return InverseSensorModel(
+            log_odds_hit=self.log_odds_hit,
+            log_odds_miss=self.log_odds_miss,
+            occupied_log_odds=self.occupied_log_odds,
+            free_log_odds=self.free_log_odds,
+            blocking_log_odds=self.blocking_log_odds,
+            guard_cells=self.guard_cells,
+            free_range_m=self.free_range_m,
+        )
+
+
+@dataclass(frozen=True)
+class ChangedTile:
+    """One tile of the best particle's map, as the live view draws it.
+
+    ``cells`` is uint8 ``(size, size)`` rows-down (row 0 is the tile's top edge):
+    0 … 254 is round(254 · p(occupied)), 255 is unknown (never observed).
+    The tile covers ``[x0, x0 + size·res) x [y0, y0 + size·res)`` with
+    ``(x0, y0) = origin_xy_m = (tx, ty) · size · res`` in the map frame.
+    """
+
+    tx: int
+    ty: int
+    origin_xy_m: tuple[float, float]
+    resolution_m: float
+    cells: np.ndarray
+
+
+@dataclass(frozen=True)
+class SlamEstimate:
+    """What one update returns. Poses are in the map frame (first odometry pose = origin)."""
+
+    step: int  # 0 for the first observation, counting every update call
+    t: float
+    best_pose: Pose  # the particle with the highest weight
+    mean_pose: Pose  # weighted mean, circular mean for theta
+    covariance: (
+        np.ndarray
+    )  # (3, 3) weighted covariance of x, y, theta (theta wrapped around the mean)
+    effective_sample_size: float
+    particles: np.ndarray  # (N, 4): x, y, theta, weight (weights sum to 1)
+    changed_tiles: list[ChangedTile]  # tiles of the best map that differ from the last call's
+    scan_points_m: np.ndarray  # (B, 2) beam end points from the best pose; NaN rows: no return
+    best_index: int
+    resampled: bool
+    processed: bool  # False when the robot had not moved enough (min_travel_m / min_turn_rad)
+    stats: dict[str, float] = field(default_factory=dict)  # map memory per particle, unique tiles
+
+
+class SlamEngine:
+    """The particle filter and its maps; one instance per run."""
+
+    def __init__(self, sensor: SensorGeometry, settings: SlamSettings | None = None) -> None:
+        self.sensor = sensor
+        self.settings = settings if settings is not None else SlamSettings.for_sensor(sensor)
+        s = self.settings
+        n = s.particles
+        self._rng = np.random.default_rng(s.seed)
+        self._motion = s.motion_model()
+        self._field = s.likelihood_field(sensor)
+        self._mapper = s.inverse_sensor_model()
+        self._matcher = s.scan_matcher(sensor)
+        self._rbpf = s.mode == "rbpf"
+        self._hits = TiledMaps(
+            n if self._rbpf else 1, s.resolution_m, s.tile_size_cells, 0.0, s.hits_max_log_odds
+        )
+        self._free = TiledMaps(1, s.resolution_m, s.tile_size_cells, s.free_min_log_odds, 0.0)
+        self._map_ids = np.arange(n) if self._rbpf else np.zeros(n, dtype=np.int64)
+        self._poses = np.zeros((n, 3))
+        self._weights = np.full(n, 1.0 / n)
+        self._best = 0
+        self._odom0: Pose | None = None
+        self._last_odom = Pose(0.0, 0.0, 0.0)  # odometry (map-aligned) at the last processed step
+        self._history = AncestryTrajectories()
+        self._scans: list[np.ndarray] = []
+        self._calls: list[tuple[float, int, Pose]] = []  # (t, processed step, odometry since it)
+        self._sent: dict[tuple[int, int], tuple[Any, Any]] = {}
+        self._step = 0
+
+    # ----------------------------------------------------------------- the loop
+
+    def update(self, observation: Observation) -> SlamEstimate:
+        """Take one observation (odometry pose, scan, time) and return the new estimate."""
+        ranges = np.asarray(observation.ranges_m, dtype=np.float64)
+        if ranges.shape != (self.sensor.beam_count,):
+            raise ValueError(
+                f"scan has {ranges.size} ranges; the sensor has {self.sensor.beam_count} beams"
+            )
+        odom = Pose(*(float(v) for v in observation.odom))
+        if self._odom0 is None:
+            self._odom0 = odom
+        local = relative(self._odom0, odom)
+        resampled = False
+        processed = True
+        if not self._history:
+            self._first_scan(ranges)
+        else:
+            delta = decompose(self._last_odom, local)
+            moved = abs(delta.trans) >= self.settings.min_travel_m or (
+                abs(delta.rot1 + delta.rot2) >= self.settings.min_turn_rad
+            )
+            if moved:
+                resampled = self._filter_step(ranges, delta)
+            else:
+                processed = False
+        if processed:
+            self._last_odom = local
+            self._scans.append(ranges)
+        since = relative(self._last_odom, local)
+        self._calls.append((float(observation.t), len(self._history) - 1, since))
+        estimate = self._estimate(observation.t, ranges, since, resampled, processed)
+        self._step += 1
+        return estimate
+
+    def _first_scan(self, ranges: np.ndarray) -> None:
+        """All particles start at the origin and share the map of the first scan."""
+        origin = self._poses[:1]
+        fx, fy = free_cells(
+            origin[0], ranges, self.sensor, self.settings.resolution_m, self._mapper
+        )
+        integrate_hits(self._hits, np.array([0]), origin, ranges, self.sensor, self._mapper)
+        self._free.add(np.array(0), fx, fy, self._mapper.log_odds_miss, cells_unique=True)
+        if self._rbpf:
+            self._hits.share(0)
+        self._history.append(self._poses, None)
+
+    def _filter_step(self, ranges: np.ndarray, delta: Any) -> bool:
+        """Predict, weight, map, resample; returns whether it resampled."""
+        n = self.settings.particles
+        self._poses = self._motion.sample(self._poses, delta, self._rng)
+        if self._matcher is not None:
+            self._poses, _ = self._matcher.refine(
+                self._hits, self._map_ids, self._poses, ranges, self.sensor
+            )
+        log_likelihood = self._field.log_likelihood(
+            self._hits, self._map_ids, self._poses, ranges, self.sensor
+        )
+        with np.errstate(divide="ignore"):  # a weight that underflowed to 0 stays 0
+            prior = np.log(self._weights)
+        self._weights = normalise_log_weights(prior + log_likelihood)
+        self._best = int(np.argmax(self._weights))
+        best_pose = self._poses[self._best]
+        # Free space once, from the best pose, checked against the best map before this scan.
+        fx, fy = free_cells(
+            best_pose,
+            ranges,
+            self.sensor,
+            self.settings.resolution_m,
+            self._mapper,
+            evidence=(self._hits, int(self._map_ids[self._best])),
+        )
+        if self._rbpf:
+            integrate_hits(
+                self._hits, self._map_ids, self._poses, ranges, self.sensor, self._mapper
+            )
+        else:
+            integrate_hits(
+                self._hits, np.array([0]), best_pose[None, :], ranges, self.sensor, self._mapper
+            )
+        self._free.add(np.array(0), fx, fy, self._mapper.log_odds_miss, cells_unique=True)
+        parents = None
+        if effective_sample_size(self._weights) < self.settings.resample_threshold * n:
+            parents = systematic_resample(self._weights, self._rng)
+            self._poses = self._poses[parents]
+            if self._rbpf:
+                self._hits.reorder(parents)
+            self._weights = np.full(n, 1.0 / n)
+            # The best particle always survives systematic resampling (its weight is ≥ 1/N).
+            self._best = int(np.flatnonzero(parents == self._best)[0])
+        self._history.append(self._poses, parents)
+        return parents is not None
+
+    # --------------------------------------------------------------- estimates
+
+    def _estimate(
+        self, t: float, ranges: np.ndarray, since: Pose, resampled: bool, processed: bool
+    ) -> SlamEstimate:
+        w = self._weights
+        poses = self._poses
+        best = compose(Pose(*poses[self._best]), since)
+        mean_theta = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
+        mean = Pose(float(w @ poses[:, 0]), float(w @ poses[:, 1]), mean_theta)
+        d = poses - np.array(mean)
+        d[:, 2] = np.mod(d[:, 2] + np.pi, 2.0 * np.pi) - np.pi
+        covariance = (d * w[:, None]).T @ d
+        best_arr = np.array(best).reshape(1, 3)
+        returned = returned_beams(ranges, self.sensor)
+        ex, ey = beam_endpoints(
+            best_arr,
+            self.sensor,
+            np.where(returned, ranges, np.nan),
+            np.asarray(self.sensor.beam_angles_rad),
+        )
+        return SlamEstimate(
+            step=self._step,
+            t=float(t),
+            best_pose=best,
+            mean_pose=compose(mean, since),
+            covariance=covariance,
+            effective_sample_size=effective_sample_size(w),
+            particles=np.column_stack([poses, w]),
+            changed_tiles=self._changed_tiles(),
+            scan_points_m=np.column_stack([ex[0], ey[0]]),
+            best_index=self._best,
+            resampled=resampled,
+            processed=processed,
+            stats={
+                "map_memory_per_particle_bytes": self.memory_bytes_per_particle(),
+                "unique_tiles": float(self._hits.unique_tile_count()),
+            },
+        )
+
+    def _changed_tiles(self) -> list[ChangedTile]:
+        """Tiles of the best map whose content differs from what the last call sent.
+
+        A tile's content is identified by (slot, version) in the hit tiles and in
+        the free layer, so a switch of the best particle costs a comparison of
+        integers and sends exactly the tiles in which the two maps differ.
+        """
+        best_map = int(self._map_ids[self._best])
+        hits = self._hits.tiles_of(best_map)
+        free = self._free.tiles_of(0)
+        current = {key: (hits.get(key), free.get(key)) for key in hits.keys() | free.keys()}
+        keys = [k for k, sig in current.items() if self._sent.get(k) != sig]
+        keys += [k for k in self._sent if k not in current]  # gone: now unknown
+        self._sent = current
+        return self._render_tiles(best_map, sorted(keys))
+
+    def _render_tiles(self, map_id: int, keys: list[tuple[int, int]]) -> list[ChangedTile]:
+        """Display cells of tiles of the best map (hits + free layer), rows-down."""
+        if not keys:
+            return []
+        level = np.stack([self._hits.tile(map_id, tx, ty) for tx, ty in keys])
+        level += np.stack([self._free.tile(0, tx, ty) for tx, ty in keys])
+        cells = display_bytes(level)[:, ::-1]
+        size_m = self.settings.tile_size_cells * self.settings.resolution_m
+        return [
+            ChangedTile(
+                tx=tx,
+                ty=ty,
+                origin_xy_m=(tx * size_m, ty * size_m),
+                resolution_m=self.settings.resolution_m,
+                cells=np.ascontiguousarray(cells[i]),
+            )
+            for i, (tx, ty) in enumerate(keys)
+        ]
+
+    def full_map_tiles(self) -> list[ChangedTile]:
+        """Every tile of the best map (for a client that connects mid-run)."""
+        best_map = int(self._map_ids[self._best])
+        keys = self._hits.tiles_of(best_map).keys() | self._free.tiles_of(0).keys()
+        return self._render_tiles(best_map, sorted(keys))
+
+    # ----------------------------------------------------------------- exports
+
+    @property
+    def step_count(self) -> int:
+        return self._step
+
+    def best_trajectory(self) -> np.ndarray:
+        """``(calls, 4)`` rows ``t, x, y, theta`` of the best particle's path, one per update call."""
+        if not self._calls:
+            return np.zeros((0, 4))
+        path = self._history.path(self._best)
+        rows = []
+        for t, k, since in self._calls:
+            pose = compose(Pose(*path[k]), since)
+            rows.append((t, pose.x, pose.y, pose.theta))
+        return np.array(rows, dtype=np.float64)
+
+    def best_map(self, rebuild: bool = True) -> OccupancyGrid:
+        """The best particle's map as a dense grid, with its trajectory.
+
+        ``rebuild=True`` (exports) integrates every processed scan again along the
+        best particle's final path: first all hits, then free space with the
+        blocking rule checked against those hits. ``rebuild=False`` returns the
+        live map (the best particle's hits plus the shared free layer).
+        """
+        s = self.settings
+        if rebuild and self._scans:
+            hits = TiledMaps(1, s.resolution_m, s.tile_size_cells, 0.0, s.hits_max_log_odds)
+            free = TiledMaps(1, s.resolution_m, s.tile_size_cells, s.free_min_log_odds, 0.0)
+            path = self._history.path(self._best)
+            for pose, ranges in zip(path, self._scans, strict=True):
+                integrate_hits(
+                    hits, np.array([0]), pose[None, :], ranges, self.sensor, self._mapper
+                )
+            for pose, ranges in zip(path, self._scans, strict=True):
+                fx, fy = free_cells(
+                    pose, ranges, self.sensor, s.resolution_m, self._mapper, evidence=(hits, 0)
+                )
+                free.add(np.array(0), fx, fy, self._mapper.log_odds_miss, cells_unique=True)
+            hit_map, hit_id = hits, 0
+        else:
+            free = self._free
+            hit_map, hit_id = self._hits, int(self._map_ids[self._best])
+        return self._dense(hit_map, hit_id, free)
+
+    def _dense(self, hits: TiledMaps, hit_id: int, free: TiledMaps) -> OccupancyGrid:
+        s = self.settings
+        bounds = [b for b in (hits.cell_bounds(hit_id), free.cell_bounds(0)) if b is not None]
+        if not bounds:
+            bounds = [(0, 0, 1, 1)]
+        box = (
+            min(b[0] for b in bounds),
+            min(b[1] for b in bounds),
+            max(b[2] for b in bounds),
+            max(b[3] for b in bounds),
+        )
+        level = hits.dense(hit_id, box) + free.dense(0, box)
+        return OccupancyGrid(
+            log_odds=np.ascontiguousarray(level[::-1], dtype=np.float32),
+            origin_xy_m=(box[0] * s.resolution_m, box[1] * s.resolution_m),
+            resolution_m=s.resolution_m,
+            occupied_log_odds=s.occupied_log_odds,
+            free_log_odds=s.free_log_odds,
+            trajectory=self.best_trajectory(),
+        )
+
+    # ------------------------------------------------------------------ memory
+
+    def memory_bytes_per_particle(self) -> float:
+        """Unique map tiles (shared ones once) plus reference tables, divided by the particles."""
+        return (self._hits.memory_bytes() + self._free.memory_bytes()) / self.settings.particles

@@ -1,0 +1,124 @@
+"""The likelihood-field (endpoint) measurement model (Probabilistic Robotics, ch. 6.4).
+
+A beam is scored by how close its end point falls to an obstacle in the
+particle's map, not by casting it through the map:
+
+    p(z | x, m) = z_hit · exp(-d² / 2 sigma²) + z_rand,
+
+with d the distance from the end point to the nearest occupied cell. The
+nearest obstacle is searched in a small window of cells around the end point
+(a truncated likelihood field, as GMapping does), so no distance transform of
+every particle's map is needed and the whole computation is one gather of
+particles x beams x window cells from the copy-on-write tiles.
+
+Beams without a return (NaN, or at/over the maximum range) carry no end point
+and are skipped, as in Thrun's model where max-range readings are excluded
+from the field; so are readings below the minimum range. A scan of a laser
+with hundreds of beams would make the weights absurdly peaked (beams are not
+independent), so at most ``max_beams`` evenly spread beams are used and the
+sum of log-likelihoods is scaled by ``gain`` (< 1 tempers it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from backend.slam.geometry import SensorGeometry
+from backend.slam.occupancy_mapping import beam_endpoints, returned_beams, sensor_origins
+from backend.slam.tile_map import TiledMaps
+
+
+@dataclass(frozen=True)
+class LikelihoodField:
+    """Parameters of the truncated likelihood field."""
+
+    sigma_m: float = 0.015  # spread of the end point around the wall: sensor noise and cell size
+    window_cells: int = 2  # the nearest obstacle is searched within ± this many cells
+    z_rand: float = 0.05  # floor for outliers and unmapped space, relative to z_hit = 1
+    occupied_log_odds: float = 0.5  # a cell at or above this counts as an obstacle
+    max_beams: int = 60
+    gain: float = 1.0
+    no_return_step_m: float | None = None  # see no_return_log_likelihood; None: off
+    no_return_margin_m: float = 0.05  # obstacles this close to the maximum range are excused
+
+    def log_likelihood(
+        self,
+        maps: TiledMaps,
+        map_ids: np.ndarray,
+        poses: np.ndarray,
+        ranges_m: np.ndarray,
+        sensor: SensorGeometry,
+    ) -> np.ndarray:
+        """log p(scan | pose_i, map_i) up to a constant, for every particle: shape (N,)."""
+        total = np.zeros(poses.shape[0])
+        if self.no_return_step_m is not None:
+            total += self.no_return_log_likelihood(maps, map_ids, poses, ranges_m, sensor)
+        beams = np.flatnonzero(returned_beams(ranges_m, sensor))
+        if beams.size == 0:
+            return total
+        if beams.size > self.max_beams:
+            beams = beams[np.linspace(0, beams.size - 1, self.max_beams).round().astype(np.int64)]
+        angles = np.asarray(sensor.beam_angles_rad)[beams]
+        ex, ey = beam_endpoints(poses, sensor, ranges_m[beams], angles)
+        res = maps.resolution_m
+        u, v = ex / res, ey / res
+        ix, iy = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+        w = self.window_cells
+        offsets = np.arange(-w, w + 1)
+        dx = np.repeat(offsets, offsets.size)
+        dy = np.tile(offsets, offsets.size)
+        # (N, B, K): log-odds of every window cell around every end point of every particle.
+        level = maps.lookup(
+            np.asarray(map_ids)[:, None, None], ix[..., None] + dx, iy[..., None] + dy
+        )
+        # Squared distance, in cells, from the end point to each window cell's centre (float32:
+        # half the memory traffic, and a hundredth of a cell is plenty).
+        fu = (u - ix - 0.5).astype(np.float32)[..., None] - dx.astype(np.float32)
+        fv = (v - iy - 0.5).astype(np.float32)[..., None] - dy.astype(np.float32)
+        d2 = fu * fu
+        d2 += fv * fv
+        d2[level < self.occupied_log_odds] = np.inf
+        nearest2 = d2.min(axis=-1).astype(np.float64) * (res * res)
+        per_beam = np.log(np.exp(-nearest2 / (2.0 * self.sigma_m**2)) + self.z_rand)
+        return total + self.gain * per_beam.sum(axis=-1)
+
+    def no_return_log_likelihood(
+        self,
+        maps: TiledMaps,
+        map_ids: np.ndarray,
+        poses: np.ndarray,
+        ranges_m: np.ndarray,
+        sensor: SensorGeometry,
+    ) -> np.ndarray:
+        """Negative information: a beam that saw nothing is unlikely where the map has a wall.
+
+        The likelihood field alone ignores no-return beams, so a particle whose map
+        puts a wall across such a beam is not penalised; with a 0.7 m IR sensor a
+        third of the beams return nothing, which is much unused evidence. Each
+        no-return beam is sampled every ``no_return_step_m`` up to the maximum range
+        (less a margin); if any sample lies in an obstacle of the particle's map,
+        the beam scores ``log z_rand`` (an unexplained reading), otherwise 0.
+        """
+        ranges = np.asarray(ranges_m, dtype=np.float64)
+        silent = np.flatnonzero(np.isnan(ranges) | (np.nan_to_num(ranges) >= sensor.max_range_m))
+        step = self.no_return_step_m
+        reach = sensor.max_range_m - self.no_return_margin_m
+        if silent.size == 0 or step is None or reach <= 0:
+            return np.zeros(poses.shape[0])
+        distances = np.arange(max(sensor.min_range_m, step), reach, step)
+        angles = poses[:, 2:3] + np.asarray(sensor.beam_angles_rad)[silent][None, :]
+        sx, sy = sensor_origins(poses, sensor)
+        # (N, S, D) sample points: every distance along every silent beam of every particle.
+        ix = np.floor(
+            (sx[:, None, None] + np.cos(angles)[..., None] * distances) / maps.resolution_m
+        )
+        iy = np.floor(
+            (sy[:, None, None] + np.sin(angles)[..., None] * distances) / maps.resolution_m
+        )
+        level = maps.lookup(
+            np.asarray(map_ids)[:, None, None], ix.astype(np.int64), iy.astype(np.int64)
+        )
+        blocked = (level >= self.occupied_log_odds).any(axis=-1)
+        return self.gain * np.log(self.z_rand) * blocked.sum(axis=-1)

@@ -1,0 +1,243 @@
+"""Occupancy grid mapping with known poses (Probabilistic Robotics, ch. 9): the inverse sensor model.
+
+A beam that returns at range r says "the cells along the beam are free, the
+cell at its end is occupied"; a beam with no return (NaN) says "free up to the
+sensor's range" and nothing about occupancy. Evidence is added in log-odds,
+``l = log(p / (1 - p))``, so that independent observations simply add.
+
+Two robustness rules, found in the feasibility prototype (DESIGN.md), keep
+wrong IR readings out of the map:
+
+* a cell needs two hits before it counts as occupied: ``log_odds_hit`` is
+  chosen so that one hit stays below ``occupied_log_odds`` and two exceed it;
+  and a cell is hit at most once per scan;
+* a beam whose free path crosses a strongly occupied cell (well before its own
+  end) went through a wall, so it is an outlier: it clears nothing.
+
+Rays are traversed exactly (every cell the segment passes through, corners
+touched in a single point excluded), vectorised over all beams at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from backend.slam.geometry import SensorGeometry
+from backend.slam.tile_map import TiledMaps, sorted_unique
+
+UNKNOWN_BYTE = 255
+"""Display encoding: 0 … 254 is the occupancy probability x 254; 255 marks a cell never observed."""
+
+
+@dataclass(frozen=True)
+class InverseSensorModel:
+    """Log-odds increments and thresholds; defaults implement the two-hit rule."""
+
+    log_odds_hit: float = 0.85  # p = 0.70 per hit: one hit < occupied_log_odds < two hits
+    log_odds_miss: float = -0.4  # p = 0.40 per pass
+    occupied_log_odds: float = 1.2  # at or above: occupied (p ≈ 0.77)
+    free_log_odds: float = -0.35  # at or below: free (one clean pass is enough)
+    blocking_log_odds: float = 2.5  # a free path through this (three hits) is an outlier beam
+    guard_cells: int = 2  # cells before a beam's end not checked for blocking (range noise)
+    free_range_m: float | None = None  # cap on how far a beam clears space (long lidar beams)
+
+
+def log_odds(probability: np.ndarray | float) -> np.ndarray:
+    p = np.asarray(probability, dtype=np.float64)
+    return np.log(p / (1.0 - p))
+
+
+def probability(log_odds_value: np.ndarray) -> np.ndarray:
+    return 1.0 - 1.0 / (1.0 + np.exp(np.asarray(log_odds_value, dtype=np.float64)))
+
+
+def display_bytes(log_odds_value: np.ndarray) -> np.ndarray:
+    """uint8 cells for the live view: round(254 · p(occupied)), 255 where nothing was observed."""
+    value = np.asarray(log_odds_value)
+    out = np.rint(254.0 * probability(value)).astype(np.uint8)
+    out[value == 0.0] = UNKNOWN_BYTE
+    return out
+
+
+# ------------------------------------------------------------------ geometry
+
+
+def sensor_origins(poses: np.ndarray, sensor: SensorGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Map-frame position of the sensor for robot poses ``(N, 3)``; arrays of shape (N,)."""
+    ox, oy = sensor.offset_m
+    cos_t, sin_t = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    return poses[:, 0] + cos_t * ox - sin_t * oy, poses[:, 1] + sin_t * ox + cos_t * oy
+
+
+def beam_endpoints(
+    poses: np.ndarray, sensor: SensorGeometry, ranges_m: np.ndarray, beam_angles_rad: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Endpoints ``(N, B)`` of beams of ``ranges_m`` (B,) from each of ``poses`` (N, 3)."""
+    sx, sy = sensor_origins(poses, sensor)
+    angles = poses[:, 2:3] + beam_angles_rad[None, :]
+    return sx[:, None] + ranges_m * np.cos(angles), sy[:, None] + ranges_m * np.sin(angles)
+
+
+def traverse_cells(
+    x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray, resolution_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every cell each segment passes through, in order from its start.
+
+    Returns ``(segment, ix, iy)`` flat arrays. The segment enters a new cell at
+    each grid line it crosses; all crossings of all segments are computed at
+    once (padded to the longest), sorted by the parameter ``t`` in [0, 1], and
+    the cell of each non-empty interval's midpoint is the cell crossed there.
+    """
+    u0, v0 = np.asarray(x0) / resolution_m, np.asarray(y0) / resolution_m
+    u1, v1 = np.asarray(x1) / resolution_m, np.asarray(y1) / resolution_m
+    du, dv = u1 - u0, v1 - v0
+    crossings = []
+    for start, delta, end in ((u0, du, u1), (v0, dv, v1)):
+        lo = np.minimum(np.floor(start), np.floor(end))
+        count = np.abs(np.floor(end) - np.floor(start)).astype(np.int64)
+        width = int(count.max(initial=0))
+        k = np.arange(width)
+        lines = lo[:, None] + 1.0 + k[None, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (lines - start[:, None]) / delta[:, None]
+        crossings.append(np.where(k[None, :] < count[:, None], t, 2.0))
+    t_sorted = np.sort(np.concatenate(crossings, axis=1), axis=1)
+    n = len(u0)
+    starts = np.minimum(np.concatenate([np.zeros((n, 1)), t_sorted], axis=1), 1.0)
+    ends = np.minimum(np.concatenate([t_sorted, np.ones((n, 1))], axis=1), 1.0)
+    segment, column = np.nonzero(ends > starts)
+    t_mid = 0.5 * (starts[segment, column] + ends[segment, column])
+    ix = np.floor(u0[segment] + t_mid * du[segment]).astype(np.int64)
+    iy = np.floor(v0[segment] + t_mid * dv[segment]).astype(np.int64)
+    return segment, ix, iy
+
+
+def returned_beams(ranges_m: np.ndarray, sensor: SensorGeometry) -> np.ndarray:
+    """Mask of beams with a usable return (not NaN, within [min_range, max_range))."""
+    with np.errstate(invalid="ignore"):
+        return (
+            np.isfinite(ranges_m)
+            & (ranges_m >= sensor.min_range_m)
+            & (ranges_m < sensor.max_range_m)
+        )
+
+
+# ------------------------------------------------------------- integration
+
+
+def integrate_hits(
+    maps: TiledMaps,
+    map_ids: np.ndarray,
+    poses: np.ndarray,
+    ranges_m: np.ndarray,
+    sensor: SensorGeometry,
+    model: InverseSensorModel,
+) -> None:
+    """Add one hit, per scan, to the end cell of every returned beam, in map ``map_ids[i]``
+    seen from ``poses[i]``. This is all a particle's own map holds."""
+    beams = returned_beams(ranges_m, sensor)
+    if not beams.any():
+        return
+    angles = np.asarray(sensor.beam_angles_rad)[beams]
+    ex, ey = beam_endpoints(poses, sensor, ranges_m[beams], angles)
+    ix, iy = maps.cell_of(ex, ey)
+    ids = np.broadcast_to(np.asarray(map_ids, dtype=np.int64)[:, None], ix.shape)
+    # One hit per cell and scan: many laser beams ending in one cell are one observation.
+    m, cx, cy = _unique_cells(ids.ravel(), ix.ravel(), iy.ravel())
+    maps.add(m, cx, cy, model.log_odds_hit, cells_unique=True)
+
+
+_CELL_BIAS = 1 << 20  # cell indices within ±2**20 (10 km at 1 cm) pack into 21 bits each
+
+
+def _unique_cells(
+    ids: np.ndarray, ix: np.ndarray, iy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distinct (map, ix, iy) triples, via one packed int64 key (much faster than unique rows)."""
+    key = (ids << 42) | ((ix + _CELL_BIAS) << 21) | (iy + _CELL_BIAS)
+    key = sorted_unique(key)
+    mask = (1 << 21) - 1
+    return key >> 42, ((key >> 21) & mask) - _CELL_BIAS, (key & mask) - _CELL_BIAS
+
+
+def free_cells(
+    pose: np.ndarray,
+    ranges_m: np.ndarray,
+    sensor: SensorGeometry,
+    resolution_m: float,
+    model: InverseSensorModel,
+    evidence: tuple[TiledMaps, int] | None = None,
+    evidence_offset: TiledMaps | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cells that one scan from ``pose`` (3,) observes as free, each once.
+
+    Returned beams clear the cells before their end cell; beams without a
+    return clear up to the sensor's range (capped by ``model.free_range_m``).
+    With ``evidence = (maps, map_id)`` (plus, optionally, a free layer
+    ``evidence_offset`` whose map 0 is added), beams whose path crosses a cell
+    at or above ``blocking_log_odds`` before the last ``guard_cells`` clear nothing.
+    """
+    ranges = np.asarray(ranges_m, dtype=np.float64)
+    hit = returned_beams(ranges, sensor)
+    no_return = np.isnan(ranges) | (np.nan_to_num(ranges, nan=0.0) >= sensor.max_range_m)
+    length = np.where(hit, ranges, np.where(no_return, sensor.max_range_m, 0.0))
+    if model.free_range_m is not None:
+        length = np.minimum(length, model.free_range_m)
+    use = length > 0
+    if not use.any():
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    poses = np.asarray(pose, dtype=np.float64).reshape(1, 3)
+    angles = np.asarray(sensor.beam_angles_rad)[use]
+    ex, ey = beam_endpoints(poses, sensor, length[use], angles)
+    sx, sy = sensor_origins(poses, sensor)
+    n = int(use.sum())
+    seg, ix, iy = traverse_cells(np.repeat(sx, n), np.repeat(sy, n), ex[0], ey[0], resolution_m)
+    # Drop the end cell of returned beams (it is the hit) and of clipped beams (it is partly seen).
+    end_ix = np.floor(ex[0] / resolution_m).astype(np.int64)
+    end_iy = np.floor(ey[0] / resolution_m).astype(np.int64)
+    keep = ~((ix == end_ix[seg]) & (iy == end_iy[seg]))
+    if evidence is not None:
+        maps, map_id = evidence
+        level = maps.lookup(np.array(map_id), ix, iy)
+        if evidence_offset is not None:
+            level = level + evidence_offset.lookup(np.array(0), ix, iy)
+        # Cells counted from the beam's end: blocking only counts before the guard zone.
+        position = np.arange(seg.size) - np.searchsorted(
+            seg, seg
+        )  # index of the cell along its beam
+        cells_per_beam = np.bincount(seg, minlength=n)
+        from_end = cells_per_beam[seg] - 1 - position
+        blocking = (level >= model.blocking_log_odds) & (from_end > model.guard_cells)
+        blocked_beams = sorted_unique(seg[blocking])
+        keep &= ~np.isin(seg, blocked_beams)
+    _, cx, cy = _unique_cells(np.zeros(int(keep.sum()), dtype=np.int64), ix[keep], iy[keep])
+    return cx, cy
+
+
+def integrate_scan(
+    maps: TiledMaps,
+    map_id: int,
+    pose: np.ndarray,
+    ranges_m: np.ndarray,
+    sensor: SensorGeometry,
+    model: InverseSensorModel,
+    free_layer: TiledMaps | None = None,
+) -> None:
+    """Full inverse sensor model for one pose: hits into ``maps[map_id]``, free space into
+    ``free_layer`` (map 0) if given, else into the same map. Blocking is checked first,
+    against the map as it was before this scan."""
+    pose = np.asarray(pose, dtype=np.float64)
+    fx, fy = free_cells(
+        pose,
+        ranges_m,
+        sensor,
+        maps.resolution_m,
+        model,
+        evidence=(maps, map_id),
+        evidence_offset=free_layer,
+    )
+    integrate_hits(maps, np.array([map_id]), pose.reshape(1, 3), ranges_m, sensor, model)
+    target, target_id = (free_layer, 0) if free_layer is not None else (maps, map_id)
+    target.add(np.array(target_id), fx, fy, model.log_odds_miss, cells_unique=True)

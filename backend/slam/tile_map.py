@@ -1,0 +1,305 @@
+"""Occupancy maps in log-odds, stored as square tiles shared copy-on-write between particles.
+
+Why tiles: a Rao-Blackwellized particle filter gives every particle its own
+map (Probabilistic Robotics, ch. 13). Copying whole grids on every resampling
+is what makes naive implementations slow and memory hungry. Here a map is a
+table of *references* to tiles in one shared pool:
+
+* a tile (``tile_size_cells`` x ``tile_size_cells`` float32 log-odds) is
+  created only when something is written into it; every unobserved tile is
+  the same all-zero tile (slot 0), so unknown space costs nothing;
+* resampling copies the small reference tables, never cells;
+* a write into a tile referenced by more than one map first copies that tile
+  for the writing map (copy-on-write), so one particle's update never changes
+  another particle's map.
+
+The reference table of each map is the leaf level of a quadtree whose root
+grows in any direction: when a write falls outside the root square, a new
+root twice as large is made with the old root as one of its four quadrants
+(the seed's ``extend_map``). Because every leaf sits at the same depth, the
+tree is stored in its implicit form, a dense ``(maps, side, side)`` array of
+tile slots, so that a lookup for all particles x beams is one numpy fancy
+index.
+
+Coordinates: cell ``(ix, iy)`` covers ``[ix, ix + 1) x [iy, iy + 1)`` times
+``resolution_m`` in the map frame (x right, y up). Tile ``(tx, ty)`` holds the
+cells ``tx * T ≤ ix < (tx + 1) * T`` and likewise for y; inside a tile, the
+array is indexed ``[iy - ty * T, ix - tx * T]`` (rows *up*; exports flip to
+rows-down).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+UNKNOWN_SLOT = 0
+"""The pool slot of the shared all-zero tile that stands for every unobserved tile."""
+
+
+def sorted_unique(values: np.ndarray) -> np.ndarray:
+    """The distinct values, ascending (np.unique, but several times faster on small int arrays)."""
+    ordered = np.sort(values, axis=None)
+    if ordered.size == 0:
+        return ordered
+    keep = np.empty(ordered.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=keep[1:])
+    return ordered[keep]
+
+
+class TiledMaps:
+    """``map_count`` log-odds maps over one pool of copy-on-write tiles.
+
+    In the particle filter, map ``i`` belongs to particle ``i``; in single-map
+    mode there is one map that every particle looks into.
+    """
+
+    def __init__(
+        self,
+        map_count: int,
+        resolution_m: float,
+        tile_size_cells: int = 32,
+        log_odds_min: float = -10.0,
+        log_odds_max: float = 10.0,
+    ) -> None:
+        if map_count < 1:
+            raise ValueError("map_count must be at least 1")
+        if tile_size_cells < 2 or tile_size_cells & (tile_size_cells - 1):
+            raise ValueError("tile_size_cells must be a power of two ≥ 2")
+        if resolution_m <= 0:
+            raise ValueError("resolution_m must be positive")
+        self.resolution_m = float(resolution_m)
+        self.tile_size_cells = tile_size_cells
+        self._shift = tile_size_cells.bit_length() - 1
+        self.log_odds_min = log_odds_min
+        self.log_odds_max = log_odds_max
+        # The quadtree root: a square of `side` x `side` tiles whose lower-left tile is `origin_tile`.
+        self._side = 1
+        self._origin_tile = np.zeros(2, dtype=np.int64)  # (tx, ty) of index [.., 0, 0]
+        self._index = np.zeros((map_count, 1, 1), dtype=np.int32)  # [map, ty - ty0, tx - tx0]
+        # The pool of tiles; slot 0 is the unknown tile and is never written.
+        self._pool = np.zeros((8, tile_size_cells, tile_size_cells), dtype=np.float32)
+        self._refcount = np.zeros(8, dtype=np.int64)
+        self._version = np.zeros(8, dtype=np.int64)  # bumped on every write, for change tracking
+        self._free_slots = np.arange(7, 0, -1, dtype=np.int64)  # a stack; the top is the end
+        self._free_count = 7
+
+    # ----------------------------------------------------------------- geometry
+
+    @property
+    def map_count(self) -> int:
+        return int(self._index.shape[0])
+
+    @property
+    def depth(self) -> int:
+        """Quadtree depth: the root square is ``2 ** depth`` tiles wide."""
+        return self._side.bit_length() - 1
+
+    @property
+    def tile_bounds(self) -> tuple[int, int, int, int]:
+        """The root square as ``(tx_min, ty_min, tx_end, ty_end)`` in tile coordinates (end exclusive)."""
+        tx0, ty0 = (int(v) for v in self._origin_tile)
+        return tx0, ty0, tx0 + self._side, ty0 + self._side
+
+    def cell_of(self, x_m: np.ndarray, y_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return integer cell indices of map-frame points."""
+        ix = np.floor(np.asarray(x_m) / self.resolution_m).astype(np.int64)
+        iy = np.floor(np.asarray(y_m) / self.resolution_m).astype(np.int64)
+        return ix, iy
+
+    def _grow_to(self, tx_min: int, ty_min: int, tx_max: int, ty_max: int) -> None:
+        """Double the root towards the given tiles until it contains them (all maps alike)."""
+        while True:
+            tx0, ty0, tx1, ty1 = self.tile_bounds
+            if tx_min >= tx0 and ty_min >= ty0 and tx_max < tx1 and ty_max < ty1:
+                return
+            side = self._side
+            # Grow towards the side that is out of bounds; the old root becomes one quadrant.
+            shift_x = side if tx_min < tx0 else 0
+            shift_y = side if ty_min < ty0 else 0
+            grown = np.zeros((self.map_count, 2 * side, 2 * side), dtype=np.int32)
+            grown[:, shift_y : shift_y + side, shift_x : shift_x + side] = self._index
+            self._index = grown
+            self._origin_tile -= (shift_x, shift_y)
+            self._side = 2 * side
+
+    # ------------------------------------------------------------------ reading
+
+    def _slots_at(self, map_ids: np.ndarray, tx: np.ndarray, ty: np.ndarray) -> np.ndarray:
+        """Slots of tiles (UNKNOWN_SLOT outside the root square)."""
+        side = self._side
+        c = tx - int(self._origin_tile[0])
+        r = ty - int(self._origin_tile[1])
+        if c.size and c.min() >= 0 and r.min() >= 0 and c.max() < side and r.max() < side:
+            return self._index.reshape(-1)[(map_ids * side + r) * side + c]  # all inside: fast path
+        inside = (c >= 0) & (c < side) & (r >= 0) & (r < side)
+        flat = (map_ids * side + np.clip(r, 0, side - 1)) * side + np.clip(c, 0, side - 1)
+        return self._index.reshape(-1)[flat] * inside
+
+    def lookup(self, map_ids: np.ndarray, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
+        """Log-odds of cells ``(ix, iy)`` in maps ``map_ids`` (arrays broadcast together).
+
+        Integer arithmetic runs in int32 when the indices fit (half the memory traffic).
+        """
+        shift, size = self._shift, self.tile_size_cells
+        mask = size - 1
+        ix, iy = np.asarray(ix), np.asarray(iy)
+        map_ids = np.asarray(map_ids)
+        if self._pool.size < 2**31 and self._index.size < 2**31:
+            ix, iy, map_ids = ix.astype(np.int32), iy.astype(np.int32), map_ids.astype(np.int32)
+        slots = self._slots_at(map_ids, ix >> shift, iy >> shift)
+        flat = (slots * size + (iy & mask)) * size + (ix & mask)
+        return self._pool.reshape(-1)[flat]
+
+    # ------------------------------------------------------------------ writing
+
+    def add(
+        self,
+        map_ids: np.ndarray,
+        ix: np.ndarray,
+        iy: np.ndarray,
+        delta: float | np.ndarray,
+        cells_unique: bool = False,
+    ) -> None:
+        """Add ``delta`` to the log-odds of cells (repeated cells add up), then clamp.
+
+        Tiles that the writing map shares with another map are copied first.
+        ``cells_unique=True`` promises that no (map, cell) repeats (a faster write).
+        """
+        map_ids, ix, iy, delta_b = np.broadcast_arrays(
+            np.asarray(map_ids, dtype=np.int64), ix, iy, np.asarray(delta, dtype=np.float32)
+        )
+        map_ids, ix, iy, delta_b = (a.ravel() for a in (map_ids, ix, iy, delta_b))
+        if ix.size == 0:
+            return
+        shift, mask = self._shift, self.tile_size_cells - 1
+        tx, ty = ix >> shift, iy >> shift
+        self._grow_to(int(tx.min()), int(ty.min()), int(tx.max()), int(ty.max()))
+        r = ty - self._origin_tile[1]
+        c = tx - self._origin_tile[0]
+        side = self._side
+        key = (map_ids * side + r) * side + c
+        unique_keys = sorted_unique(key)
+        inverse = np.searchsorted(unique_keys, key)
+        u_map, rest = np.divmod(unique_keys, side * side)
+        u_r, u_c = np.divmod(rest, side)
+        slots = self._index[u_map, u_r, u_c].astype(np.int64)
+        must_copy = (slots == UNKNOWN_SLOT) | (self._refcount[slots] > 1)
+        if must_copy.any():
+            old = slots[must_copy]
+            new = self._allocate(old.size)
+            self._pool[new] = self._pool[old]
+            self._refcount[new] = 1
+            shared = old[old != UNKNOWN_SLOT]
+            np.subtract.at(self._refcount, shared, 1)
+            self._release(shared[self._refcount[shared] == 0])
+            slots[must_copy] = new
+            self._index[u_map[must_copy], u_r[must_copy], u_c[must_copy]] = new
+        cell_slots = slots[inverse]
+        cy, cx = iy & mask, ix & mask
+        flat_pool = self._pool.reshape(-1)
+        size = self.tile_size_cells
+        flat = (cell_slots * size + cy) * size + cx
+        if cells_unique:
+            flat_pool[flat] += delta_b
+        else:
+            np.add.at(flat_pool, flat, delta_b)
+        flat_pool[flat] = np.clip(flat_pool[flat], self.log_odds_min, self.log_odds_max)
+        self._version[slots] += 1
+
+    def _allocate(self, count: int) -> np.ndarray:
+        """Slots for ``count`` new tiles (contents undefined: callers copy into them)."""
+        while self._free_count < count:
+            capacity = self._pool.shape[0]
+            self._pool = np.concatenate([self._pool, np.empty_like(self._pool)])
+            self._refcount = np.concatenate([self._refcount, np.zeros(capacity, dtype=np.int64)])
+            self._version = np.concatenate([self._version, np.zeros(capacity, dtype=np.int64)])
+            self._release(np.arange(2 * capacity - 1, capacity - 1, -1, dtype=np.int64))
+        self._free_count -= count
+        return self._free_slots[self._free_count : self._free_count + count].copy()
+
+    def _release(self, slots: np.ndarray) -> None:
+        slots = sorted_unique(slots)
+        end = self._free_count + slots.size
+        if end > self._free_slots.size:
+            grown = np.empty(max(end, 2 * self._free_slots.size), dtype=np.int64)
+            grown[: self._free_count] = self._free_slots[: self._free_count]
+            self._free_slots = grown
+        self._free_slots[self._free_count : end] = slots
+        self._free_count = end
+
+    # --------------------------------------------------------------- resampling
+
+    def reorder(self, parents: np.ndarray) -> None:
+        """Make map ``i`` a reference copy of map ``parents[i]`` (resampling); no cell is copied."""
+        self._index = self._index[np.asarray(parents)]
+        self._recount()
+
+    def share(self, source: int) -> None:
+        """Make every map a reference copy of map ``source`` (the first scan, before particles differ)."""
+        self.reorder(np.full(self.map_count, source, dtype=np.int64))
+
+    def _recount(self) -> None:
+        counts = np.bincount(self._index.ravel(), minlength=self._pool.shape[0])
+        counts[UNKNOWN_SLOT] = 0
+        released = np.flatnonzero((self._refcount > 0) & (counts == 0))
+        self._refcount = counts.astype(np.int64)
+        self._release(released)
+
+    # --------------------------------------------------------- whole-map access
+
+    def tiles_of(self, map_id: int) -> dict[tuple[int, int], tuple[int, int]]:
+        """The observed tiles of one map: ``{(tx, ty): (slot, version)}``.
+
+        Two maps hold the same tile content exactly when slot and version agree,
+        which makes "what changed" a comparison of small integers.
+        """
+        rows, cols = np.nonzero(self._index[map_id])
+        slots = self._index[map_id, rows, cols]
+        tx = cols + int(self._origin_tile[0])
+        ty = rows + int(self._origin_tile[1])
+        versions = self._version[slots]
+        return {
+            (int(a), int(b)): (int(s), int(v))
+            for a, b, s, v in zip(tx, ty, slots, versions, strict=True)
+        }
+
+    def tile(self, map_id: int, tx: int, ty: int) -> np.ndarray:
+        """A read-only view of one tile (rows up), all zeros if unobserved."""
+        c = tx - int(self._origin_tile[0])
+        r = ty - int(self._origin_tile[1])
+        inside = 0 <= c < self._side and 0 <= r < self._side
+        view = self._pool[int(self._index[map_id, r, c]) if inside else UNKNOWN_SLOT]
+        view.flags.writeable = False
+        return view
+
+    def cell_bounds(self, map_id: int) -> tuple[int, int, int, int] | None:
+        """``(ix_min, iy_min, ix_end, iy_end)`` of the observed tiles of one map, or None."""
+        tiles = self.tiles_of(map_id)
+        if not tiles:
+            return None
+        t = self.tile_size_cells
+        txs = [k[0] for k in tiles]
+        tys = [k[1] for k in tiles]
+        return min(txs) * t, min(tys) * t, (max(txs) + 1) * t, (max(tys) + 1) * t
+
+    def dense(self, map_id: int, bounds: tuple[int, int, int, int]) -> np.ndarray:
+        """Log-odds over cells ``bounds = (ix_min, iy_min, ix_end, iy_end)``, rows up."""
+        ix0, iy0, ix1, iy1 = bounds
+        iy, ix = np.mgrid[iy0:iy1, ix0:ix1]
+        return self.lookup(np.array(map_id), ix, iy)
+
+    # ------------------------------------------------------------------ memory
+
+    def unique_tile_count(self) -> int:
+        """Tiles actually stored (shared tiles counted once), without the unknown tile."""
+        return int(np.count_nonzero(self._refcount))
+
+    def memory_bytes(self) -> int:
+        """Bytes of all unique tiles plus every map's reference table."""
+        tile_bytes = self.tile_size_cells**2 * self._pool.itemsize
+        return self.unique_tile_count() * tile_bytes + self._index.nbytes
+
+    def memory_bytes_per_map(self) -> float:
+        """The benchmark's memory per particle: unique tiles and tables divided by the map count."""
+        return self.memory_bytes() / self.map_count

@@ -1,0 +1,150 @@
+"""The offline runner end to end: a small JSON Lines log in, every output file out."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from backend.cli import slam as slam_cli
+from backend.logs.base import LogHeader
+from backend.logs.jsonl import LogWriter
+from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.observation import Observation
+from backend.slam.pose import Pose, compose
+
+SENSOR = SensorGeometry("ir", SEED_TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
+
+
+def box_ranges(pose: Pose, half_x: float = 0.45, half_y: float = 0.35) -> list[float | None]:
+    """Ranges inside a box centred on the origin, None beyond the IR's range."""
+    out: list[float | None] = []
+    for a in SENSOR.beam_angles_rad:
+        c, s = math.cos(pose.theta + a), math.sin(pose.theta + a)
+        hits = []
+        if abs(c) > 1e-12:
+            hits += [(half_x - pose.x) / c, (-half_x - pose.x) / c]
+        if abs(s) > 1e-12:
+            hits += [(half_y - pose.y) / s, (-half_y - pose.y) / s]
+        r = min(h for h in hits if h > 0)
+        out.append(round(r, 4) if r < SENSOR.max_range_m else None)
+    return out
+
+
+def write_log(path: Path, steps: int = 25) -> list[float]:
+    times = []
+    pose = Pose(-0.2, 0.0, 0.0)
+    with path.open("w", encoding="utf-8") as stream:
+        writer = LogWriter(stream, LogHeader(sensor=SENSOR, meta={"source": "test"}))
+        for k in range(steps):
+            t = 100.0 + 0.25 * k + 1e-7
+            times.append(t)
+            ranges = np.array([np.nan if r is None else r for r in box_ranges(pose)])
+            writer.write(Observation(t=t, odom=pose, ranges_m=ranges, truth=pose))
+            pose = compose(pose, Pose(0.02, 0.0, 0.05))
+    return times
+
+
+def run_cli(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser()
+    slam_cli.add_arguments(parser)
+    return slam_cli.run(parser.parse_args(argv))
+
+
+def test_runner_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "run.jsonl"
+    times = write_log(log)
+    out = tmp_path / "out"
+    assert run_cli([str(log), "--out", str(out), "--particles", "12", "--seed", "3"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(
+        [
+            "map.pgm",
+            "map.yaml",
+            "map.png",
+            "map.npy",
+            "map_quadtree.pickle",
+            "trajectory.csv",
+            "stats.json",
+        ]
+    )
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["scans"] == 25 and stats["particles"] == 12 and stats["seed"] == 3
+    assert (
+        stats["scans_per_second"] > 0 and stats["peak_memory_mb"] > 0 and stats["wall_seconds"] > 0
+    )
+    rows = list(csv.DictReader((out / "trajectory.csv").open()))
+    assert list(rows[0]) == ["t", "x", "y", "theta"]
+    logged = [json.loads(line)["t"] for line in log.read_text().splitlines()[1:]]
+    assert len(logged) == len(times)
+    assert [float(r["t"]) for r in rows] == logged  # t unchanged from the log
+    assert float(rows[0]["x"]) == 0.0 and float(rows[0]["y"]) == 0.0  # map frame = first pose
+    meta = yaml.safe_load((out / "map.yaml").read_text())
+    assert meta["image"] == "map.pgm" and meta["resolution"] == 0.01 and meta["mode"] == "trinary"
+    matrix = np.load(out / "map.npy")
+    assert (matrix == 100).sum() > 20 and (matrix == 0).sum() > 1000
+    # The box wall ahead (x = 0.45 in the world, 0.65 in the map frame) is mapped occupied.
+    ox, oy = meta["origin"][:2]
+    rows_n = matrix.shape[0]
+    col = int((0.65 - ox) / 0.01)
+    row = rows_n - 1 - int((0.0 - oy) / 0.01)
+    assert (matrix[row - 3 : row + 4, col - 3 : col + 4] == 100).any()
+    assert "25 scans" in capsys.readouterr().err
+
+
+def test_single_mode_and_resolution(tmp_path: Path) -> None:
+    log = tmp_path / "run.jsonl"
+    write_log(log, steps=8)
+    out = tmp_path / "single"
+    argv = [
+        str(log),
+        "--out",
+        str(out),
+        "--particles",
+        "5",
+        "--mode",
+        "single",
+        "--resolution",
+        "0.02",
+    ]
+    assert run_cli(argv) == 0
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["mode"] == "single" and stats["resolution_m"] == 0.02
+    assert yaml.safe_load((out / "map.yaml").read_text())["resolution"] == 0.02
+
+
+def test_malformed_line_gives_its_number_and_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = tmp_path / "bad.jsonl"
+    write_log(log, steps=5)
+    with log.open("a", encoding="utf-8") as stream:
+        stream.write('{"type": "step", "t": 9.0, "odom": [0, 0], "scan": []}\n')
+    assert run_cli([str(log), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "line 7" in err and "Traceback" not in err
+    assert not (tmp_path / "out" / "stats.json").exists()
+
+
+def test_missing_log_and_bad_particles(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert run_cli([str(tmp_path / "nope.jsonl"), "--out", str(tmp_path / "o")]) == 2
+    assert "not found" in capsys.readouterr().err
+    log = tmp_path / "run.jsonl"
+    write_log(log, steps=2)
+    assert run_cli([str(log), "--out", str(tmp_path / "o"), "--particles", "0"]) == 2
+
+
+def test_runner_on_a_slice_of_the_intel_log(tmp_path: Path, intel_log: Path) -> None:
+    out = tmp_path / "intel"
+    argv = [str(intel_log), "--out", str(out), "--particles", "5", "--max-scans", "25"]
+    assert run_cli(argv) == 0
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["scans"] == 25 and stats["beams"] == 180 and stats["resolution_m"] == 0.05
+    rows = list(csv.DictReader((out / "trajectory.csv").open()))
+    assert len(rows) == 25 and float(rows[0]["t"]) == pytest.approx(32.9068)

@@ -1,0 +1,171 @@
+"""The engine end to end on a synthetic room: convergence, frames, live tiles, exports, modes."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from backend.slam.engine import SlamEngine, SlamSettings
+from backend.slam.geometry import SensorGeometry
+from backend.slam.observation import Observation
+from backend.slam.pose import Pose
+
+
+def position_errors(engine: SlamEngine, run: list[Observation]) -> tuple[np.ndarray, np.ndarray]:
+    slam, odom = [], []
+    for o in run:
+        e = engine.update(o)
+        assert o.truth is not None
+        slam.append(math.hypot(e.best_pose.x - o.truth.x, e.best_pose.y - o.truth.y))
+        odom.append(math.hypot(o.odom.x - o.truth.x, o.odom.y - o.truth.y))
+    return np.array(slam), np.array(odom)
+
+
+def rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(a**2)))
+
+
+@pytest.mark.parametrize("particles", [30, 100])
+def test_rbpf_tracks_the_room_much_better_than_odometry(
+    room_run: list[Observation], ir_sensor: SensorGeometry, particles: int
+) -> None:
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=particles, seed=0))
+    slam, odom = position_errors(engine, room_run)
+    assert rms(slam) < 0.035  # odometry alone: about 0.055
+    assert rms(slam) < 0.6 * rms(odom)
+    assert slam[-1] < 0.05
+
+
+def test_single_map_mode_runs_with_one_shared_map(
+    room_run: list[Observation], ir_sensor: SensorGeometry
+) -> None:
+    single = SlamEngine(ir_sensor, SlamSettings(particles=30, mode="single", seed=0))
+    rbpf = SlamEngine(ir_sensor, SlamSettings(particles=30, seed=0))
+    slam, odom = position_errors(single, room_run[:80])
+    position_errors(rbpf, room_run[:80])
+    assert rms(slam) < rms(odom)
+    assert single.memory_bytes_per_particle() < rbpf.memory_bytes_per_particle()
+
+
+def test_map_frame_starts_at_the_first_odometry_pose(
+    run_factory: Callable[..., list[Observation]], ir_sensor: SensorGeometry
+) -> None:
+    plain = run_factory(seed=5, laps=1)[:30]
+    shifted = run_factory(seed=5, laps=1, start_odom=Pose(5.0, -2.0, 1.0))[:30]
+    a = SlamEngine(ir_sensor, SlamSettings(particles=20, seed=3))
+    b = SlamEngine(ir_sensor, SlamSettings(particles=20, seed=3))
+    first = b.update(shifted[0])
+    assert first.best_pose == Pose(0.0, 0.0, 0.0) and first.step == 0
+    a.update(plain[0])
+    for p, s in zip(plain[1:], shifted[1:], strict=True):
+        ea, eb = a.update(p), b.update(s)
+        np.testing.assert_allclose(np.array(ea.best_pose), np.array(eb.best_pose), atol=1e-6)
+
+
+def test_changed_tiles_keep_a_client_copy_equal_to_the_best_map(
+    room_run: list[Observation], ir_sensor: SensorGeometry
+) -> None:
+    # Few particles and a high resampling threshold make the best particle switch often.
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=8, resample_threshold=0.9, seed=2))
+    client: dict[tuple[int, int], np.ndarray] = {}
+    switches = 0
+    previous_best = None
+    for o in room_run[:70]:
+        estimate = engine.update(o)
+        for tile in estimate.changed_tiles:
+            assert tile.cells.dtype == np.uint8 and tile.cells.shape == (32, 32)
+            assert tile.origin_xy_m == pytest.approx((tile.tx * 0.32, tile.ty * 0.32))
+            client[(tile.tx, tile.ty)] = tile.cells
+        truth = {(t.tx, t.ty): t.cells for t in engine.full_map_tiles()}
+        for key, cells in client.items():
+            expected = truth.get(key, np.full((32, 32), 255, dtype=np.uint8))
+            np.testing.assert_array_equal(cells, expected)
+        assert truth.keys() <= client.keys()
+        if previous_best is not None and estimate.best_index != previous_best:
+            switches += 1
+        previous_best = estimate.best_index
+    assert switches > 5
+    # Later updates send only the tiles that changed, not the whole map.
+    assert len(estimate.changed_tiles) < len(client)
+
+
+def test_estimate_fields(room_run: list[Observation], ir_sensor: SensorGeometry) -> None:
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=25, seed=0))
+    for o in room_run[:20]:
+        e = engine.update(o)
+    assert e.step == 19 and e.t == room_run[19].t
+    assert e.particles.shape == (25, 4)
+    assert e.particles[:, 3].sum() == pytest.approx(1.0)
+    assert 1.0 <= e.effective_sample_size <= 25.0
+    assert e.covariance.shape == (3, 3)
+    np.testing.assert_allclose(e.covariance, e.covariance.T)
+    assert (np.linalg.eigvalsh(e.covariance) > -1e-12).all()
+    assert e.scan_points_m.shape == (36, 2)
+    returned = np.isfinite(room_run[19].ranges_m)
+    assert (
+        np.isnan(e.scan_points_m[~returned]).all() and np.isfinite(e.scan_points_m[returned]).all()
+    )
+    assert abs(e.mean_pose.x - e.best_pose.x) < 0.05
+
+
+def test_best_map_is_a_dense_grid_with_walls_where_the_room_has_them(
+    room_run: list[Observation], ir_sensor: SensorGeometry, room: object
+) -> None:
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=30, seed=0))
+    for o in room_run:
+        engine.update(o)
+    grid = engine.best_map()
+    log_odds, origin, res = grid.to_grid()
+    assert res == 0.01 and log_odds.ndim == 2
+    occupied = grid.occupied_points_m()
+    assert len(occupied) > 300
+    # Map frame = truth frame here (both start at the first pose): occupied cells lie on walls.
+    x, y = occupied[:, 0], occupied[:, 1]
+    near_wall = np.zeros(len(x), dtype=bool)
+    for dx in (-0.03, 0.0, 0.03):
+        for dy in (-0.03, 0.0, 0.03):
+            near_wall |= room.is_wall(x + dx, y + dy)  # type: ignore[attr-defined]
+    assert near_wall.mean() > 0.95
+    assert len(grid.free_points_m()) > 10 * len(occupied)
+    # The origin is the lower-left corner: the first pose (0, 0) lies inside the grid.
+    rows, cols = log_odds.shape
+    assert origin[0] <= 0 < origin[0] + cols * res and origin[1] <= 0 < origin[1] + rows * res
+    traj = grid.trajectory
+    assert traj.shape == (len(room_run), 4)
+    np.testing.assert_array_equal(traj[:, 0], [o.t for o in room_run])
+    np.testing.assert_allclose(traj[0, 1:], 0.0)
+    live = engine.best_map(rebuild=False)
+    assert (live.classes() == 1).sum() > 0.5 * len(occupied)
+
+
+def test_small_motions_are_not_processed_until_enough_travel(ir_sensor: SensorGeometry) -> None:
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=10, min_travel_m=0.1, min_turn_rad=0.5))
+    scan = np.full(36, 0.5)
+    assert engine.update(Observation(0.0, Pose(0.0, 0.0, 0.0), scan)).processed
+    e = engine.update(Observation(1.0, Pose(0.05, 0.0, 0.0), scan))
+    assert not e.processed and e.best_pose.x == pytest.approx(0.05)
+    assert engine.update(Observation(2.0, Pose(0.12, 0.0, 0.0), scan)).processed
+    traj = engine.best_trajectory()
+    assert traj.shape == (3, 4) and traj[1, 1] == pytest.approx(0.05)
+
+
+def test_settings_validate_and_choose_laser_defaults() -> None:
+    with pytest.raises(ValueError):
+        SlamSettings(mode="fastslam2")
+    with pytest.raises(ValueError):
+        SlamSettings(particles=0)
+    laser = SensorGeometry(
+        "carmen-flaser", tuple(np.linspace(-math.pi / 2, math.pi / 2, 180)), 50.0
+    )
+    assert SlamSettings.for_sensor(laser).resolution_m == 0.05
+    ir = SensorGeometry("ir", (0.0,), 0.7)
+    assert SlamSettings.for_sensor(ir, particles=7) == SlamSettings(particles=7)
+
+
+def test_wrong_beam_count_is_rejected(ir_sensor: SensorGeometry) -> None:
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=3))
+    with pytest.raises(ValueError, match="36 beams"):
+        engine.update(Observation(0.0, Pose(0.0, 0.0, 0.0), np.ones(5)))

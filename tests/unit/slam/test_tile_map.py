@@ -1,0 +1,109 @@
+"""Copy-on-write tiles and the growing quadtree index."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from backend.slam.tile_map import TiledMaps
+
+
+def write(maps: TiledMaps, map_id: int, ix: int, iy: int, value: float) -> None:
+    maps.add(np.array([map_id]), np.array([ix]), np.array([iy]), value)
+
+
+def read(maps: TiledMaps, map_id: int, ix: int, iy: int) -> float:
+    return float(maps.lookup(np.array([map_id]), np.array([ix]), np.array([iy]))[0])
+
+
+def test_unobserved_cells_are_zero_and_cost_no_tiles() -> None:
+    maps = TiledMaps(3, 0.01, 8)
+    assert read(maps, 1, 1000, -1000) == 0.0
+    assert maps.unique_tile_count() == 0
+
+
+def test_write_through_one_map_leaves_the_others_unchanged() -> None:
+    maps = TiledMaps(3, 0.01, 8)
+    write(maps, 0, 2, 3, 1.0)
+    maps.share(0)  # all three maps reference map 0's tile
+    assert maps.unique_tile_count() == 1
+    write(maps, 1, 2, 3, 0.5)
+    write(maps, 1, 4, 4, 2.0)
+    assert read(maps, 0, 2, 3) == 1.0 and read(maps, 2, 2, 3) == 1.0
+    assert read(maps, 1, 2, 3) == 1.5
+    assert read(maps, 0, 4, 4) == 0.0 and read(maps, 2, 4, 4) == 0.0 and read(maps, 1, 4, 4) == 2.0
+    assert maps.unique_tile_count() == 2  # maps 0 and 2 still share, map 1 has its own copy
+
+
+def test_reorder_shares_tiles_by_reference_and_frees_unused_ones() -> None:
+    maps = TiledMaps(4, 0.01, 8)
+    for m in range(4):
+        write(maps, m, 0, 0, float(m + 1))
+    assert maps.unique_tile_count() == 4
+    maps.reorder(np.array([3, 3, 3, 1]))
+    assert [read(maps, m, 0, 0) for m in range(4)] == [4.0, 4.0, 4.0, 2.0]
+    assert maps.unique_tile_count() == 2
+    per_map = maps.memory_bytes_per_map()
+    assert per_map < 8 * 8 * 4  # less than one private tile each
+    # After resampling a write copies only the written map's tile.
+    write(maps, 0, 1, 1, 1.0)
+    assert read(maps, 1, 1, 1) == 0.0 and read(maps, 0, 1, 1) == 1.0
+    assert maps.unique_tile_count() == 3
+    # Freed slots are reused rather than growing the pool without end.
+    for _ in range(50):
+        maps.reorder(np.array([0, 0, 0, 0]))
+        write(maps, 2, 5, 5, 0.1)
+    assert maps.unique_tile_count() == 2
+
+
+@pytest.mark.parametrize(
+    "far", [(500, 0), (-500, 0), (0, 500), (0, -500), (-300, -700), (900, -20)]
+)
+def test_growth_in_every_direction_keeps_every_value(far: tuple[int, int]) -> None:
+    maps = TiledMaps(2, 0.05, 8)
+    rng = np.random.default_rng(4)
+    ix = rng.integers(-40, 40, 200)
+    iy = rng.integers(-40, 40, 200)
+    values = rng.uniform(0.1, 1.0, 200)
+    maps.add(np.zeros(200, dtype=np.int64), ix, iy, values)
+    before = maps.lookup(np.zeros(200, dtype=np.int64), ix, iy)
+    depth = maps.depth
+    write(maps, 0, far[0], far[1], 3.0)
+    write(maps, 1, -far[0], -far[1], 2.0)
+    assert maps.depth > depth
+    np.testing.assert_array_equal(maps.lookup(np.zeros(200, dtype=np.int64), ix, iy), before)
+    assert read(maps, 0, *far) == 3.0
+    assert read(maps, 1, -far[0], -far[1]) == 2.0
+    assert read(maps, 1, *far) == 0.0
+    tx0, ty0, tx1, ty1 = maps.tile_bounds
+    assert tx1 - tx0 == ty1 - ty0 == 2**maps.depth  # the root stays a square of 2^depth tiles
+
+
+def test_repeated_cells_add_up_and_clamp() -> None:
+    maps = TiledMaps(1, 0.01, 8, log_odds_min=-1.0, log_odds_max=2.0)
+    maps.add(np.zeros(3, dtype=np.int64), np.array([1, 1, 2]), np.array([1, 1, 2]), 0.75)
+    assert read(maps, 0, 1, 1) == 1.5
+    maps.add(np.zeros(1, dtype=np.int64), np.array([1]), np.array([1]), 5.0)
+    assert read(maps, 0, 1, 1) == 2.0
+    maps.add(np.zeros(1, dtype=np.int64), np.array([2]), np.array([2]), -9.0)
+    assert read(maps, 0, 2, 2) == -1.0
+
+
+def test_tiles_of_identifies_content_by_slot_and_version() -> None:
+    maps = TiledMaps(2, 0.01, 8)
+    write(maps, 0, -1, -1, 1.0)
+    maps.share(0)
+    assert maps.tiles_of(0) == maps.tiles_of(1)
+    assert list(maps.tiles_of(0)) == [(-1, -1)]
+    before = maps.tiles_of(0)
+    write(maps, 0, -2, -2, 1.0)  # same tile, now private to map 0
+    assert maps.tiles_of(0) != before and maps.tiles_of(1) == before
+    np.testing.assert_array_equal(maps.tile(1, -1, -1)[7, 7], 1.0)
+    assert maps.dense(0, (-2, -2, 0, 0)).tolist() == [[1.0, 0.0], [0.0, 1.0]]
+
+
+def test_rejects_bad_geometry() -> None:
+    with pytest.raises(ValueError):
+        TiledMaps(1, 0.01, 12)
+    with pytest.raises(ValueError):
+        TiledMaps(0, 0.01, 8)
