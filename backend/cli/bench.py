@@ -20,6 +20,7 @@ import numpy as np
 SUITES = {
     "sim": "backend.bench.sim_speed",
     "slam": "backend.bench.slam_accuracy",
+    "service": "backend.bench.service_load",
 }
 
 

@@ -1,15 +1,27 @@
-"""The FastAPI application: REST under /api, the built dashboard at /."""
+"""The FastAPI application: REST under /api, WebSocket streams under /ws, the dashboard at /."""
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
-from fastapi import FastAPI
-from fastapi.responses import HTMLResponse
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 import backend
+from backend.service.config import ServiceSettings
+from backend.service.routes_sessions import router as sessions_router
+from backend.service.routes_worlds import router as worlds_router
+from backend.service.session_manager import SessionManager
+from backend.service.storage import Storage
+from backend.service.websocket import router as websocket_router
+from backend.service.worlds import BUNDLED_DIR, WorldCatalogue
 
+MULTIPART_SLACK_BYTES = 64 * 1024  # form field names, boundaries and small fields
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
 
 _NOT_BUILT_PAGE = """<!doctype html><title>EV3 SLAM</title>
@@ -17,17 +29,72 @@ _NOT_BUILT_PAGE = """<!doctype html><title>EV3 SLAM</title>
 <code>frontend/dist</code> and serves it here.</p>"""
 
 
-def create_app(data_dir: Path, frontend_dist: Path = FRONTEND_DIST) -> FastAPI:
-    """Build the app; ``data_dir`` holds the database and saved maps."""
-    data_dir.mkdir(parents=True, exist_ok=True)
-    app = FastAPI(title="EV3 SLAM", version=backend.__version__)
+def create_app(
+    data_dir: Path,
+    frontend_dist: Path = FRONTEND_DIST,
+    settings: ServiceSettings | None = None,
+    bundled_worlds: Path = BUNDLED_DIR,
+) -> FastAPI:
+    """Build the app; ``data_dir`` holds the database, uploaded worlds, logs and saved maps."""
+    settings = settings if settings is not None else ServiceSettings()
+    storage = Storage(data_dir)
+    worlds = WorldCatalogue(storage, bundled_worlds)
+    manager = SessionManager(storage, worlds, settings)
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        yield
+        await manager.shutdown()  # pause running sessions and write their final snapshots
+
+    app = FastAPI(title="EV3 SLAM", version=backend.__version__, lifespan=lifespan)
     app.state.data_dir = data_dir
+    app.state.settings = settings
+    app.state.storage = storage
+    app.state.worlds = worlds
+    app.state.sessions = manager
+
+    upload_limits = {  # path: (bytes, what to do)
+        "/api/worlds": (
+            settings.max_image_bytes + settings.max_yaml_bytes,
+            "scale the image down or save it as a black-and-white PNG",
+        ),
+        "/api/logs": (settings.max_log_bytes, "replay a shorter part of the log"),
+    }
+
+    @app.middleware("http")
+    async def refuse_oversized_uploads(request: Request, call_next: Any) -> Any:
+        """Answer 413 from the Content-Length alone, before the body is read and spooled."""
+        rule = upload_limits.get(request.url.path) if request.method == "POST" else None
+        length = request.headers.get("content-length", "")
+        if rule is not None and length.isdigit() and int(length) > rule[0] + MULTIPART_SLACK_BYTES:
+            return JSONResponse(
+                {
+                    "detail": f"the upload is {int(length) / (1024 * 1024):.1f} MB; the limit is "
+                    f"{rule[0] / (1024 * 1024):.0f} MB — {rule[1]}"
+                },
+                status_code=413,
+            )
+        return await call_next(request)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(_: Request, error: RequestValidationError) -> JSONResponse:
+        """One readable sentence instead of pydantic's list, like every other 4xx here."""
+        problems = []
+        for item in error.errors():
+            where = ".".join(str(part) for part in item.get("loc", ()) if part != "body")
+            problems.append(f"{where or 'request'}: {item.get('msg', 'invalid')}")
+        return JSONResponse({"detail": "; ".join(problems)}, status_code=422)
 
     @app.get("/api/health")
     def health() -> dict[str, str]:
         """Liveness check for load balancers and the dashboard's connection indicator."""
         return {"status": "ok", "version": backend.__version__}
 
+    app.include_router(worlds_router)
+    app.include_router(sessions_router)
+    app.include_router(websocket_router)
+
+    # Last, so that /api and /ws routes win over the static files.
     if (frontend_dist / "index.html").is_file():
         app.mount("/", StaticFiles(directory=frontend_dist, html=True), name="frontend")
     else:

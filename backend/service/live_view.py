@@ -1,0 +1,165 @@
+"""What viewers of a session see, kept so that any viewer can catch up in one frame.
+
+A slow viewer must get the latest state, never an unbounded queue. So the
+session keeps one store: the map tiles with a version number each, the
+trajectory so far, and the latest estimate. A viewer remembers only a
+:class:`Cursor` (what it has been sent); each send coalesces everything newer.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from backend.slam.engine import ChangedTile, SlamEstimate
+
+UNKNOWN_CELL = 255
+
+
+@dataclass(frozen=True)
+class Cursor:
+    """What a viewer has been sent: the reset epoch, tile version, trajectory rows, update seq."""
+
+    epoch: int = -1
+    tile_version: int = 0
+    trajectory_rows: int = 0
+    seq: int = -1
+
+
+@dataclass
+class Latest:
+    """The newest estimate, as the frames carry it (map frame; truth too, in the simulator)."""
+
+    step: int
+    t: float
+    best_pose: tuple[float, float, float]
+    mean_pose: tuple[float, float, float]
+    truth_map: tuple[float, float, float] | None
+    particles: np.ndarray  # float32 (N, 4) x, y, theta, weight
+    scan_points_m: np.ndarray  # float32 (B, 2), NaN rows: no return
+
+
+@dataclass
+class Changes:
+    """Everything a viewer has not seen yet; ``full`` means start over (first frame or reset)."""
+
+    full: bool
+    seq: int
+    epoch: int
+    state: str
+    stats: dict[str, Any]
+    latest: Latest | None
+    trajectory_from: int
+    trajectory: np.ndarray  # float64 (K, 4) t, x, y, theta
+    tiles: list[ChangedTile]
+    tile_size: int
+    resolution_m: float
+    cursor: Cursor = field(default_factory=Cursor)
+
+
+class LiveView:
+    """The per-session store of tiles (with versions), trajectory and latest estimate."""
+
+    def __init__(self, tile_size: int, resolution_m: float) -> None:
+        self._lock = threading.Lock()
+        self.tile_size = tile_size
+        self.resolution_m = resolution_m
+        self._epoch = 0
+        self._clear()
+
+    def _clear(self) -> None:
+        self._version = 0
+        self._seq = 0
+        self._tiles: dict[tuple[int, int], tuple[int, ChangedTile]] = {}
+        self._known_cells: dict[tuple[int, int], int] = {}
+        self._trajectory: list[tuple[float, float, float, float]] = []
+        self._latest: Latest | None = None
+        self._state = "created"
+        self._stats: dict[str, Any] = {}
+
+    # ----------------------------------------------------------- the session's side
+
+    def reset(self, state: str = "created") -> None:
+        """A new run: every viewer gets a fresh snapshot."""
+        with self._lock:
+            self._epoch += 1
+            self._clear()
+            self._state = state
+            self._seq += 1
+
+    def apply(
+        self,
+        estimate: SlamEstimate,
+        truth_map: tuple[float, float, float] | None,
+    ) -> None:
+        """Take one engine update: new tile versions, one trajectory row, the latest estimate."""
+        with self._lock:
+            for tile in estimate.changed_tiles:
+                self._version += 1
+                key = (tile.tx, tile.ty)
+                self._tiles[key] = (self._version, tile)
+                self._known_cells[key] = int(np.count_nonzero(tile.cells != UNKNOWN_CELL))
+            pose = estimate.best_pose
+            self._trajectory.append((estimate.t, pose.x, pose.y, pose.theta))
+            self._latest = Latest(
+                step=estimate.step,
+                t=estimate.t,
+                best_pose=(pose.x, pose.y, pose.theta),
+                mean_pose=tuple(estimate.mean_pose),  # type: ignore[arg-type]
+                truth_map=truth_map,
+                particles=estimate.particles.astype(np.float32),
+                scan_points_m=estimate.scan_points_m.astype(np.float32),
+            )
+            self._seq += 1
+
+    def set_status(self, state: str, stats: dict[str, Any]) -> None:
+        with self._lock:
+            if state != self._state or stats != self._stats:
+                self._state = state
+                self._stats = dict(stats)
+                self._seq += 1
+
+    @property
+    def seq(self) -> int:
+        """Grows with every change; a viewer whose cursor has this seq is up to date."""
+        return self._seq
+
+    def known_area_m2(self) -> float:
+        with self._lock:
+            return sum(self._known_cells.values()) * self.resolution_m**2
+
+    def tiles(self) -> dict[tuple[int, int], np.ndarray]:
+        """Current cells of every tile, by (tx, ty): what a viewer should have rebuilt."""
+        with self._lock:
+            return {key: tile.cells for key, (_, tile) in self._tiles.items()}
+
+    # ------------------------------------------------------------- the viewer's side
+
+    def changes_since(self, cursor: Cursor) -> Changes | None:
+        """What is new for a viewer (everything after a reset or on the first call), or None."""
+        with self._lock:
+            full = cursor.epoch != self._epoch
+            if not full and cursor.seq == self._seq:
+                return None
+            tile_from = 0 if full else cursor.tile_version
+            rows_from = 0 if full else cursor.trajectory_rows
+            tiles = [tile for version, tile in self._tiles.values() if version > tile_from]
+            trajectory = np.asarray(self._trajectory[rows_from:], dtype=np.float64).reshape(-1, 4)
+            changes = Changes(
+                full=full,
+                seq=self._seq,
+                epoch=self._epoch,
+                state=self._state,
+                stats=dict(self._stats),
+                latest=self._latest,
+                trajectory_from=rows_from,
+                trajectory=trajectory,
+                tiles=sorted(tiles, key=lambda t: (t.ty, t.tx)),
+                tile_size=self.tile_size,
+                resolution_m=self.resolution_m,
+                cursor=Cursor(self._epoch, self._version, len(self._trajectory), self._seq),
+            )
+        return changes

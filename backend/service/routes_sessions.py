@@ -1,0 +1,243 @@
+"""REST routes for sessions (create, list, inspect, control, delete), their downloads, and logs."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, File, HTTPException, Request, UploadFile
+from fastapi.responses import FileResponse
+from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
+
+from backend.service.routes_worlds import CreatedOut
+from backend.service.session import SessionConfig
+from backend.service.session_manager import ServiceError, SessionManager
+from backend.service.snapshots import MAP_FILES, MEDIA_TYPES
+from backend.service.storage import SessionRecord
+
+router = APIRouter(prefix="/api", tags=["sessions"])
+
+DOWNLOADS = (*MAP_FILES, "log.jsonl", "map.zip")
+
+
+class SessionIn(BaseModel):
+    """A new session: ``world_id`` to simulate, ``log_id`` to replay a log (no policy then),
+    or ``"source": "ev3"`` with ``host``, ``port`` and ``token`` to drive a real EV3."""
+
+    source: Literal["sim", "log", "ev3"] | None = Field(
+        None, description="default: sim with world_id, log with log_id"
+    )
+    world_id: str | None = Field(None, description="a world id from GET /api/worlds")
+    log_id: str | None = Field(None, description="a log from POST /api/logs, or a session id")
+    host: str | None = Field(None, description="EV3 only: the brick's address")
+    port: int = Field(8765, ge=1, le=65535, description="EV3 only: the agent's TCP port")
+    token: str | None = Field(None, description="EV3 only: the agent's token (never stored)")
+    particles: int = Field(100, description="particle count (bounded by the server)")
+    policy: Literal["wall-follow", "teleop"] = "wall-follow"
+    mode: Literal["rbpf", "single"] = "rbpf"
+    sensor: Literal["ir", "ultrasonic", "lidar"] = "ir"
+    seed: int = 1
+    max_steps: int = Field(1000, description="the session finishes after this many scans")
+    speed: float = Field(0.0, description="real-time factor; 0 = as fast as possible")
+    autostart: bool = Field(False, description="start running at once (subject to the 429 limit)")
+
+
+class ControlIn(BaseModel):
+    action: Literal["start", "pause", "step", "stop", "reset", "speed", "teleop"]
+    speed: float | None = Field(None, description="for action 'speed': the real-time factor")
+    command: str | None = Field(
+        None, description="for action 'teleop': forward/back/left/right/stop"
+    )
+
+
+class SessionOut(BaseModel):
+    id: str
+    world_id: str | None
+    log_id: str | None
+    state: Literal["created", "running", "paused", "finished", "disconnected", "failed"]
+    steps: int
+    settings: dict[str, Any]
+    stats: dict[str, Any] = Field(
+        description="steps, scans_per_s, effective_sample_size, robot_time_s, known_area_m2; "
+        "in the simulator also position_error_m (estimate vs. truth), coverage, bumps"
+    )
+    error: str | None
+    live: bool = Field(description="false for sessions restored from storage (download only)")
+    snapshot_at: float | None = Field(description="Unix time of the last saved map snapshot")
+    created: float
+    updated: float
+    websocket_url: str
+    downloads: dict[str, str]
+
+    @classmethod
+    def of(cls, record: SessionRecord, live: bool) -> SessionOut:
+        return cls(
+            id=record.id,
+            world_id=record.world_id,
+            log_id=record.log_id,
+            state=record.state,  # type: ignore[arg-type]
+            steps=record.steps,
+            settings=record.settings,
+            stats=record.stats,
+            error=record.error,
+            live=live,
+            snapshot_at=record.snapshot_at,
+            created=record.created,
+            updated=record.updated,
+            websocket_url=f"/ws/sessions/{record.id}",
+            downloads={name: f"/api/sessions/{record.id}/{name}" for name in DOWNLOADS},
+        )
+
+
+def manager(request: Request) -> SessionManager:
+    sessions: SessionManager = request.app.state.sessions
+    return sessions
+
+
+def _http(error: ServiceError) -> HTTPException:
+    return HTTPException(error.status, error.detail)
+
+
+@router.post("/sessions", status_code=201, response_model=CreatedOut, responses={429: {}, 404: {}})
+async def create_session(request: Request, body: SessionIn) -> CreatedOut:
+    """Create a session (state ``created``); start it with the control route or ``autostart``."""
+    sessions = manager(request)
+    config = SessionConfig(
+        world_id=body.world_id,
+        log_id=body.log_id,
+        particles=body.particles,
+        mode=body.mode,
+        policy=body.policy,
+        seed=body.seed,
+        max_steps=body.max_steps,
+        speed=body.speed,
+        sensor=body.sensor,
+        source=body.source
+        or ("log" if body.log_id is not None and body.world_id is None else "sim"),
+        ev3_host=body.host if body.source == "ev3" else None,
+        ev3_port=body.port if body.source == "ev3" else None,
+    )
+    try:
+        if body.autostart and sessions.running_count() >= sessions.settings.max_running_sessions:
+            raise ServiceError(
+                429,
+                f"{sessions.settings.max_running_sessions} sessions are running, the limit; "
+                "pause or stop one first",
+            )
+        # Opening the simulator or connecting to an EV3 takes a moment: not on the event loop.
+        session = await run_in_threadpool(
+            lambda: sessions.create(config, ev3_token=body.token if body.source == "ev3" else None)
+        )
+        if body.autostart:
+            await sessions.control(session.id, "start")
+    except ServiceError as error:
+        raise _http(error) from None
+    return CreatedOut(id=session.id)
+
+
+@router.get("/sessions", response_model=list[SessionOut])
+def list_sessions(request: Request) -> list[SessionOut]:
+    """Every session, oldest first, including those restored from storage after a restart."""
+    return [SessionOut.of(record, live) for record, live in manager(request).list()]
+
+
+@router.get("/sessions/{session_id}", response_model=SessionOut)
+def get_session(request: Request, session_id: str) -> SessionOut:
+    try:
+        record, live = manager(request).record(session_id)
+    except ServiceError as error:
+        raise _http(error) from None
+    return SessionOut.of(record, live)
+
+
+@router.post(
+    "/sessions/{session_id}/control", response_model=SessionOut, responses={409: {}, 429: {}}
+)
+async def control_session(request: Request, session_id: str, body: ControlIn) -> SessionOut:
+    """start, pause, step (one scan and move), stop (finish, keep results), reset; speed; teleop."""
+    sessions = manager(request)
+    try:
+        session = await sessions.control(
+            session_id, body.action, speed=body.speed, command=body.command
+        )
+    except ServiceError as error:
+        raise _http(error) from None
+    return SessionOut.of(session.record(), True)
+
+
+@router.delete("/sessions/{session_id}", status_code=204)
+async def delete_session(request: Request, session_id: str) -> None:
+    """Stop the session if it runs and delete it with its files."""
+    try:
+        await manager(request).delete(session_id)
+    except ServiceError as error:
+        raise _http(error) from None
+
+
+class RobotOut(BaseModel):
+    connected: bool
+    host: str
+    port: int
+    battery_v: float | None
+    devices: dict[str, Any]
+    hardware: str | None
+    last_error: str | None
+    last_stop_reason: str | None
+    reconnect_count: int
+    bump_count: int
+
+
+@router.get("/sessions/{session_id}/robot", response_model=RobotOut, responses={409: {}})
+async def robot_status(request: Request, session_id: str) -> RobotOut:
+    """EV3 sessions: connection, battery voltage and detected devices (asks the brick)."""
+    try:
+        status = await run_in_threadpool(manager(request).robot_status, session_id)
+    except ServiceError as error:
+        raise _http(error) from None
+    return RobotOut(**status)
+
+
+@router.get("/sessions/{session_id}/{file_name}", response_class=FileResponse)
+def download(request: Request, session_id: str, file_name: str) -> FileResponse:
+    """The last snapshot's map files (as the offline runner writes them) and the session's log."""
+    sessions = manager(request)
+    if file_name not in DOWNLOADS:
+        raise HTTPException(404, f"no download {file_name!r}; choose one of {', '.join(DOWNLOADS)}")
+    try:
+        sessions.record(session_id)
+    except ServiceError as error:
+        raise _http(error) from None
+    storage = sessions.storage
+    if file_name == "log.jsonl":
+        path = storage.session_log_path(session_id)
+    else:
+        path = storage.session_map_dir(session_id) / file_name
+    if not path.is_file():
+        raise HTTPException(
+            404,
+            f"{file_name} is not there yet: the map is saved when the session has stepped "
+            "(every few seconds while it runs, and when it pauses or ends)",
+        )
+    return FileResponse(path, media_type=MEDIA_TYPES.get(file_name), filename=file_name)
+
+
+@router.post("/logs", status_code=201, response_model=CreatedOut, tags=["logs"])
+async def upload_log(
+    request: Request,
+    log: Annotated[
+        UploadFile, File(description="ev3slam .jsonl, CARMEN .log/.clf(.gz) or BreezySLAM .dat")
+    ],
+) -> CreatedOut:
+    """Upload a recorded log; replay it with POST /api/sessions {"log_id": ...}."""
+    sessions = manager(request)
+    limit = sessions.settings.max_log_bytes
+    data = await log.read(limit + 1)
+    if len(data) > limit:
+        raise HTTPException(413, f"the log is larger than {limit // (1024 * 1024)} MB, the limit")
+    if not data:
+        raise HTTPException(422, "the log file is empty")
+    try:
+        log_id = await run_in_threadpool(sessions.add_log, data, log.filename or "log")
+    except ServiceError as error:
+        raise _http(error) from None
+    return CreatedOut(id=log_id)

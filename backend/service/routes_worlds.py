@@ -1,0 +1,128 @@
+"""REST routes for worlds: list, upload (image + optional YAML or fields), details, image."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, HTTPException, Request, UploadFile
+from fastapi.responses import Response
+from pydantic import BaseModel
+from starlette.concurrency import run_in_threadpool
+
+from backend.service.worlds import UploadError, WorldCatalogue, WorldInfo
+
+router = APIRouter(prefix="/api/worlds", tags=["worlds"])
+
+
+class WorldOut(BaseModel):
+    """A world as the dashboard lists it; ``image_url`` draws it, ``origin`` places it (metres)."""
+
+    id: str
+    name: str
+    source: str
+    resolution_m: float
+    origin: tuple[float, float]
+    width_px: int
+    height_px: int
+    start: tuple[float, float, float]
+    image_url: str
+    created: float | None
+
+    @classmethod
+    def of(cls, info: WorldInfo) -> WorldOut:
+        return cls(
+            id=info.id,
+            name=info.name,
+            source=info.source,
+            resolution_m=info.resolution_m,
+            origin=info.origin,
+            width_px=info.width_px,
+            height_px=info.height_px,
+            start=(info.start.x, info.start.y, info.start.theta),
+            image_url=f"/api/worlds/{info.id}/image",
+            created=info.created,
+        )
+
+
+class CreatedOut(BaseModel):
+    id: str
+
+
+def catalogue(request: Request) -> WorldCatalogue:
+    world_catalogue: WorldCatalogue = request.app.state.worlds
+    return world_catalogue
+
+
+def _info(request: Request, world_id: str) -> WorldInfo:
+    try:
+        return catalogue(request).info(world_id)
+    except KeyError:
+        raise HTTPException(
+            404, f"no world with id {world_id!r}; GET /api/worlds lists them"
+        ) from None
+
+
+@router.get("", response_model=list[WorldOut])
+def list_worlds(request: Request) -> list[WorldOut]:
+    """Bundled worlds first (their ids are their names), then uploaded ones, oldest first."""
+    return [WorldOut.of(info) for info in catalogue(request).list()]
+
+
+async def _read_limited(upload: UploadFile, limit: int, what: str) -> bytes:
+    """Read at most ``limit`` bytes; a larger upload is refused before it is all in memory."""
+    data = await upload.read(limit + 1)
+    if len(data) > limit:
+        raise HTTPException(
+            413,
+            f"the {what} is larger than {limit / (1024 * 1024):.3g} MB, the limit — "
+            "scale it down or save it as a black-and-white PNG",
+        )
+    return data
+
+
+@router.post("", status_code=201, response_model=CreatedOut)
+async def upload_world(
+    request: Request,
+    image: Annotated[UploadFile, File(description="PNG, PGM or JPG; dark pixels are walls")],
+    yaml: Annotated[UploadFile | None, File(description="ROS map_server YAML (optional)")] = None,
+    name: Annotated[str | None, Form(description="display name (default: the file's)")] = None,
+    resolution: Annotated[float | None, Form(description="metres per pixel (0.01)")] = None,
+    start_x: Annotated[float | None, Form(description="start x, metres, world frame")] = None,
+    start_y: Annotated[float | None, Form(description="start y, metres, world frame")] = None,
+    start_theta: Annotated[float | None, Form(description="start heading, radians")] = None,
+) -> CreatedOut:
+    """Upload a maze image; without YAML or start fields the robot starts where it has most room."""
+    settings = request.app.state.settings
+    image_bytes = await _read_limited(image, settings.max_image_bytes, "image")
+    yaml_bytes = None
+    if yaml is not None:
+        yaml_bytes = await _read_limited(yaml, settings.max_yaml_bytes, "YAML file")
+    try:
+        world_id = await run_in_threadpool(  # decoding a 4096² image takes a while
+            catalogue(request).upload,
+            image_bytes,
+            yaml_text=yaml_bytes,
+            name=name or image.filename,
+            resolution_m=resolution,
+            start=(start_x, start_y, start_theta),
+        )
+    except UploadError as error:
+        raise HTTPException(error.status, error.detail) from None
+    return CreatedOut(id=world_id)
+
+
+@router.get("/{world_id}", response_model=WorldOut)
+def get_world(request: Request, world_id: str) -> WorldOut:
+    return WorldOut.of(_info(request, world_id))
+
+
+@router.get("/{world_id}/image", response_class=Response)
+def get_world_image(request: Request, world_id: str) -> Response:
+    """The walls as PNG (black = wall, row 0 at the top); place it with the world's ``origin``."""
+    try:
+        data = catalogue(request).image_png(world_id)
+    except KeyError:
+        raise HTTPException(
+            404, f"no world with id {world_id!r}; GET /api/worlds lists them"
+        ) from None
+    return Response(data, media_type="image/png", headers={"Cache-Control": "max-age=3600"})

@@ -1,0 +1,395 @@
+"""Creates, lists, controls and deletes sessions; enforces the limits; restores them at start-up.
+
+Live sessions are in memory. Every session is also a row in storage, so after
+a crash (or a restart) the catalogue is rebuilt from there: sessions that were
+still active are listed as failed with a message that the server stopped, and
+their last snapshot still downloads.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import shutil
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+from typing import Any
+
+from backend.explore.registry import POLICY_NAMES, make_policy
+from backend.links.base import LinkError
+from backend.links.ev3_link import AuthenticationError, EV3Link
+from backend.links.replay_link import ReplayLink
+from backend.links.sim_link import open_sim_link
+from backend.logs.base import LogFormatError
+from backend.logs.open_log import open_log
+from backend.service.config import ServiceSettings
+from backend.service.session import (
+    ACTIVE_STATES,
+    ControlError,
+    Session,
+    SessionConfig,
+    Source,
+)
+from backend.service.storage import LogRecord, SessionRecord, Storage, is_valid_id, new_id
+from backend.service.worlds import WorldCatalogue
+from backend.sim.sensors import SENSOR_KINDS
+from backend.slam.engine import MODES
+
+CONTROL_ACTIONS = ("start", "pause", "step", "stop", "reset")
+
+
+class ServiceError(RuntimeError):
+    """A request the manager refuses; ``status`` is the HTTP status, ``detail`` what to do."""
+
+    def __init__(self, status: int, detail: str) -> None:
+        super().__init__(detail)
+        self.status = status
+        self.detail = detail
+
+
+class SessionManager:
+    """The catalogue of sessions, live and stored."""
+
+    def __init__(self, storage: Storage, worlds: WorldCatalogue, settings: ServiceSettings) -> None:
+        self.storage = storage
+        self.worlds = worlds
+        self.settings = settings
+        self._live: dict[str, Session] = {}
+        # Steps and snapshots of running sessions: one worker each, plus some for controls of
+        # paused ones, so that a slow robot never waits behind asyncio's small default pool.
+        self._workers = ThreadPoolExecutor(
+            max_workers=settings.max_running_sessions + 4, thread_name_prefix="session"
+        )
+        self._restore()
+
+    def _restore(self) -> None:
+        """Sessions that were active when the server went down cannot continue: say so."""
+        for record in self.storage.list_sessions():
+            if record.state in ACTIVE_STATES:
+                saved = (
+                    time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(record.snapshot_at))
+                    if record.snapshot_at
+                    else None
+                )
+                note = (
+                    f"its last snapshot ({saved}) can be downloaded"
+                    if saved
+                    else "no map was saved"
+                )
+                self.storage.update_session(
+                    record.id,
+                    state="failed",
+                    error=f"the server stopped while this session was {record.state}; {note}. "
+                    "Create a new session to continue.",
+                )
+
+    # ----------------------------------------------------------------- create
+
+    def create(self, config: SessionConfig, *, ev3_token: str | None = None) -> Session:
+        """Check the request against the limits and open its source; ServiceError if refused."""
+        self._check_bounds(config)
+        session_id = new_id()
+        holder: list[Session] = []
+        if config.source == "ev3":
+            if config.world_id is not None or config.log_id is not None:
+                raise ServiceError(
+                    422, "an EV3 session takes host, port and token, not world_id or log_id"
+                )
+            if not config.ev3_host or not ev3_token:
+                raise ServiceError(422, "an EV3 session needs host (the brick's address) and token")
+            if config.policy not in POLICY_NAMES:
+                raise ServiceError(
+                    422, f"policy must be one of {', '.join(POLICY_NAMES)}, not {config.policy!r}"
+                )
+            opener = self._ev3_opener(config, ev3_token, holder)
+        elif config.source == "log" and config.log_id is None:
+            raise ServiceError(
+                422, "a log session needs log_id (from POST /api/logs, or a session id)"
+            )
+        elif config.source == "sim" and config.world_id is None and config.log_id is None:
+            raise ServiceError(
+                422, "give world_id (a world from GET /api/worlds) or log_id (a log to replay)"
+            )
+        elif config.world_id is not None:
+            if config.log_id is not None:
+                raise ServiceError(422, "give world_id (simulate) or log_id (replay), not both")
+            if not self.worlds.exists(config.world_id):
+                raise ServiceError(
+                    404, f"no world with id {config.world_id!r}; GET /api/worlds lists them"
+                )
+            if config.policy not in POLICY_NAMES:
+                raise ServiceError(
+                    422, f"policy must be one of {', '.join(POLICY_NAMES)}, not {config.policy!r}"
+                )
+            opener = self._sim_opener(config)
+            config = replace(config, source="sim")
+        elif config.log_id is not None:
+            opener = self._replay_opener(config.log_id)
+            config = replace(config, policy=None, source="log")
+        else:
+            raise ServiceError(
+                422, "give world_id (a world from GET /api/worlds) or log_id (a log to replay)"
+            )
+        try:
+            session = Session(
+                session_id,
+                config,
+                opener,
+                self.storage,
+                snapshot_interval_s=self.settings.snapshot_interval_s,
+                executor=self._workers,
+            )
+        except AuthenticationError as error:
+            raise ServiceError(502, f"the EV3 agent refused the connection: {error}") from None
+        except LinkError as error:
+            raise ServiceError(
+                502,
+                f"cannot reach the EV3 agent at {config.ev3_host}:{config.ev3_port}: {error} — "
+                "is ev3_agent.py running there, and is the address right?",
+            ) from None
+        except LogFormatError as error:
+            raise ServiceError(
+                422, f"the log cannot be replayed: {error.problem} (line {error.line_number})"
+            ) from None
+        except ValueError as error:
+            raise ServiceError(422, str(error)) from None
+        holder.append(session)
+        self.storage.add_session(session.record())
+        self._live[session_id] = session
+        self._retire_ended()
+        return session
+
+    def _retire_ended(self) -> None:
+        """Keep memory bounded: the oldest ended sessions leave memory (their engines hold
+        every scan and map) but stay listed, with their files, as stored sessions."""
+        ended = [s for s in self._live.values() if s.state not in ACTIVE_STATES]
+        excess = len(self._live) - self.settings.max_live_sessions
+        for session in sorted(ended, key=lambda s: s.updated)[: max(0, excess)]:
+            self._live.pop(session.id, None)
+            session.close(
+                "the session ended and was dropped from memory; its results still download"
+            )
+
+    def _check_bounds(self, config: SessionConfig) -> None:
+        s = self.settings
+        if not 1 <= config.particles <= s.max_particles:
+            raise ServiceError(
+                422, f"particles must be between 1 and {s.max_particles}, not {config.particles}"
+            )
+        if not 1 <= config.max_steps <= s.max_steps:
+            raise ServiceError(
+                422, f"max_steps must be between 1 and {s.max_steps}, not {config.max_steps}"
+            )
+        if config.mode not in MODES:
+            raise ServiceError(422, f"mode must be one of {', '.join(MODES)}, not {config.mode!r}")
+        if config.sensor not in SENSOR_KINDS:
+            raise ServiceError(
+                422, f"sensor must be one of {', '.join(SENSOR_KINDS)}, not {config.sensor!r}"
+            )
+        if not config.speed >= 0:
+            raise ServiceError(422, "speed is a real-time factor >= 0 (0: as fast as possible)")
+
+    def _sim_opener(self, config: SessionConfig) -> Any:
+        assert config.world_id is not None and config.policy is not None
+        world = self.worlds.load(config.world_id)
+        world_id, policy_name = config.world_id, config.policy
+
+        def open_source() -> Source:
+            link = open_sim_link(world, sensor_kind=config.sensor, seed=config.seed)
+            policy = make_policy(policy_name, link.sensor, link.robot)
+            meta = {"source": "sim", "world": world_id, "policy": policy_name}
+            return Source(link=link, policy=policy, world=world, meta=meta)
+
+        return open_source
+
+    def _ev3_opener(self, config: SessionConfig, token: str, holder: list[Session]) -> Any:
+        """Connect to an ev3_agent over TCP; the token stays in this closure, never on disk."""
+        host, port, policy_name = str(config.ev3_host), int(config.ev3_port or 8765), config.policy
+        assert policy_name is not None
+
+        def changed(connected: bool, reason: str | None) -> None:
+            if holder:
+                holder[0].link_changed(connected, reason)
+
+        def open_source() -> Source:
+            link = EV3Link(host, port, token, on_connection_change=changed)
+            policy = make_policy(policy_name, link.sensor, link.robot)
+            meta = {"source": "ev3", "agent": f"{host}:{port}", "policy": policy_name}
+            return Source(link=link, policy=policy, meta=meta, kind="ev3")
+
+        return open_source
+
+    def _replay_opener(self, log_id: str) -> Any:
+        """A log uploaded through /api/logs, or the recording of another session."""
+        if is_valid_id(log_id) and self.storage.get_log(log_id) is not None:
+            path = self.storage.log_path(log_id)
+        elif is_valid_id(log_id) and self.storage.get_session(log_id) is not None:
+            path = self.storage.session_log_path(log_id)
+        else:
+            raise ServiceError(
+                404,
+                f"no log with id {log_id!r}; upload one with POST /api/logs or use a session id",
+            )
+        if not path.is_file():
+            raise ServiceError(404, f"the log {log_id!r} has no file (it was deleted)")
+
+        def open_source() -> Source:
+            return Source(
+                link=ReplayLink(open_log(path)),
+                policy=None,
+                meta={"source": "replay", "log": log_id},
+                kind="replay",
+            )
+
+        return open_source
+
+    def add_log(self, data: bytes, name: str) -> str:
+        """Store an uploaded log under a new id after checking that it opens."""
+        log_id = new_id()
+        path = self.storage.log_path(log_id)
+        path.write_bytes(data)
+        try:
+            log = open_log(path)
+            next(log.steps)
+        except LogFormatError as error:
+            path.unlink(missing_ok=True)
+            raise ServiceError(
+                422, f"not a log this server can replay: {error.problem} (line {error.line_number})"
+            ) from None
+        except StopIteration:
+            path.unlink(missing_ok=True)
+            raise ServiceError(422, "the log has a header but no steps") from None
+        except (ValueError, OSError, EOFError) as error:  # e.g. binary junk, a broken gzip
+            path.unlink(missing_ok=True)
+            raise ServiceError(422, f"not a log this server can replay ({error})") from None
+        self.storage.add_log(LogRecord(log_id, name[:64], len(data), time.time()))
+        return log_id
+
+    # ----------------------------------------------------------------- query
+
+    def get(self, session_id: str) -> Session | None:
+        return self._live.get(session_id)
+
+    def record(self, session_id: str) -> tuple[SessionRecord, bool]:
+        """(record, live) for an id; ServiceError 404 if unknown."""
+        session = self._live.get(session_id)
+        if session is not None:
+            return session.record(), True
+        record = self.storage.get_session(session_id)
+        if record is None:
+            raise ServiceError(
+                404, f"no session with id {session_id!r}; GET /api/sessions lists them"
+            )
+        return record, False
+
+    def list(self) -> list[tuple[SessionRecord, bool]]:
+        out = []
+        for record in self.storage.list_sessions():
+            session = self._live.get(record.id)
+            out.append((session.record(), True) if session is not None else (record, False))
+        return out
+
+    def running_count(self) -> int:
+        return sum(1 for s in self._live.values() if s.running)
+
+    def robot_status(self, session_id: str) -> dict[str, Any]:
+        """The EV3's connection, battery and devices (asks the agent); ServiceError otherwise."""
+        session = self.live(session_id)
+        link = session.source.link
+        if not isinstance(link, EV3Link):
+            raise ServiceError(409, "this session has no robot; only EV3 sessions report one")
+        out: dict[str, Any] = {
+            "connected": link.connected,
+            "host": link.host,
+            "port": link.port,
+            "last_error": link.last_error,
+            "last_stop_reason": link.last_stop_reason,
+            "reconnect_count": link.reconnect_count,
+            "bump_count": link.bump_count,
+            "battery_v": None,
+            "devices": {},
+            "hardware": None,
+        }
+        if link.connected:
+            try:
+                status = link.status()
+            except LinkError as error:
+                out["last_error"] = str(error)
+            else:
+                out.update(
+                    battery_v=status.battery_v, devices=status.devices, hardware=status.hardware
+                )
+        return out
+
+    def live(self, session_id: str) -> Session:
+        session = self._live.get(session_id)
+        if session is None:
+            self.record(session_id)  # 404 if unknown
+            raise ServiceError(
+                409,
+                "this session was restored from storage and cannot be controlled; its results "
+                "download as before — create a new session to run again",
+            )
+        return session
+
+    # ---------------------------------------------------------------- control
+
+    async def control(self, session_id: str, action: str, **options: Any) -> Session:
+        session = self.live(session_id)
+        try:
+            if action == "start":
+                if (
+                    not session.running
+                    and self.running_count() >= self.settings.max_running_sessions
+                ):
+                    raise ServiceError(
+                        429,
+                        f"{self.settings.max_running_sessions} sessions are running, the limit; "
+                        "pause or stop one first",
+                    )
+                await session.start()
+            elif action == "pause":
+                await session.pause()
+            elif action == "step":
+                await session.step()
+            elif action == "stop":
+                await session.stop()
+            elif action == "reset":
+                await session.reset()
+            elif action == "speed":
+                session.set_speed(float(options.get("speed", float("nan"))))
+            elif action == "teleop":
+                session.teleop(str(options.get("command", "")))
+            else:
+                raise ServiceError(
+                    422,
+                    f"unknown action {action!r}; use one of {', '.join(CONTROL_ACTIONS)}, speed or teleop",
+                )
+        except ControlError as error:
+            raise ServiceError(error.status, error.detail) from None
+        return session
+
+    async def delete(self, session_id: str) -> None:
+        session = self._live.pop(session_id, None)
+        if session is None:
+            self.record(session_id)  # 404 if unknown
+        else:
+            if session.running:
+                with contextlib.suppress(ControlError):
+                    await session.pause()
+            await asyncio.to_thread(session.close)
+        self.storage.delete_session(session_id)
+        shutil.rmtree(self.storage.session_dir(session_id), ignore_errors=True)
+
+    async def shutdown(self) -> None:
+        """Pause every running session (each writes its final snapshot) and close them all."""
+        for session in list(self._live.values()):
+            with contextlib.suppress(Exception):
+                if session.running:
+                    await session.pause()
+                await session.wait_stopped()
+            with contextlib.suppress(Exception):
+                await asyncio.to_thread(session.close, "the server is stopping")
+        self._workers.shutdown(wait=True)
+        self.storage.close()

@@ -1,0 +1,60 @@
+"""A session's map snapshot: the offline runner's export files, plus a zip of all of them.
+
+The formats belong to ``backend.export.map_files`` (the same bytes the offline
+runner writes); this module only adds the zip and the download media types.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+
+from backend.export.map_files import FILE_NAMES, export_bytes
+from backend.slam.grid_map import OccupancyGrid
+
+MAP_FILES = FILE_NAMES
+MEDIA_TYPES = {
+    "map.pgm": "image/x-portable-graymap",
+    "map.yaml": "application/yaml",
+    "map.png": "image/png",
+    "map.npy": "application/octet-stream",
+    "map_quadtree.pickle": "application/octet-stream",
+    "trajectory.csv": "text/csv",
+    "log.jsonl": "application/jsonl",
+    "map.zip": "application/zip",
+}
+ZIP_TIME = (2024, 1, 1, 0, 0, 0)  # fixed, so that equal maps give byte-identical zips
+
+
+QUADTREE_FILE = "map_quadtree.pickle"
+
+
+def export_files(grid: OccupancyGrid, *, with_quadtree: bool = True) -> dict[str, bytes]:
+    """Every map download for one grid, by file name.
+
+    The ``quads`` tree costs about 0.6 s for a 4 x 3 m map at 1 cm (pure Python,
+    one insert per cell), a hundred times the rest; periodic snapshots of a
+    running session leave it out (``with_quadtree=False``).
+    """
+    if with_quadtree:
+        return export_bytes(grid)
+    from backend.export import map_files
+
+    return {
+        "map.pgm": map_files.map_pgm_bytes(grid),
+        "map.yaml": map_files.map_yaml_text(grid, "map.pgm").encode("utf-8"),
+        "map.png": map_files.map_png_bytes(grid),
+        "map.npy": map_files.map_npy_bytes(grid),
+        "trajectory.csv": map_files.trajectory_csv_text(grid.trajectory).encode("utf-8"),
+    }
+
+
+def zip_files(files: dict[str, bytes]) -> bytes:
+    """One archive of the downloads."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name in sorted(files):
+            info = zipfile.ZipInfo(name, date_time=ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            archive.writestr(info, files[name])
+    return buffer.getvalue()

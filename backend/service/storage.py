@@ -1,0 +1,297 @@
+"""Where the service keeps what must survive a crash: SQLite for records, files beside it.
+
+Layout of the data directory::
+
+    ev3slam.sqlite3                 worlds, logs and sessions (schema version in user_version)
+    worlds/<id>.png, <id>.yaml      uploaded worlds, normalised to black-on-white PNG
+    logs/<id>.log                   uploaded logs for replay
+    sessions/<id>/log.jsonl         the session's own recording (replayable)
+    sessions/<id>/map/*             the last map snapshot (every file written atomically)
+
+Ids are generated here (uuid4 hex); nothing a user names reaches the file system.
+SQLite runs in WAL mode with one connection shared under a lock, so request
+handlers and session worker threads can all write.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+DB_NAME = "ev3slam.sqlite3"
+SCHEMA_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE worlds (
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    source TEXT NOT NULL CHECK (source IN ('bundled', 'uploaded')),
+    resolution_m REAL NOT NULL,
+    start_json TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE logs (
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    size_bytes INTEGER NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE sessions (
+    id TEXT PRIMARY KEY,
+    world_id TEXT,
+    log_id TEXT,
+    settings_json TEXT NOT NULL,
+    state TEXT NOT NULL,
+    steps INTEGER NOT NULL DEFAULT 0,
+    stats_json TEXT NOT NULL DEFAULT '{}',
+    error TEXT,
+    snapshot_at REAL,
+    created REAL NOT NULL,
+    updated REAL NOT NULL
+);
+"""
+
+
+def new_id() -> str:
+    """A server-generated id, safe as a file name."""
+    return uuid.uuid4().hex
+
+
+def is_valid_id(value: str) -> bool:
+    """True for ids this module could have generated (32 lowercase hex digits)."""
+    return len(value) == 32 and all(c in "0123456789abcdef" for c in value)
+
+
+@dataclass(frozen=True)
+class WorldRecord:
+    id: str
+    name: str
+    source: str
+    resolution_m: float
+    start: tuple[float, float, float]
+    created: float
+
+
+@dataclass(frozen=True)
+class LogRecord:
+    id: str
+    name: str
+    size_bytes: int
+    created: float
+
+
+@dataclass(frozen=True)
+class SessionRecord:
+    id: str
+    world_id: str | None
+    log_id: str | None
+    settings: dict[str, Any]
+    state: str
+    steps: int
+    stats: dict[str, Any]
+    error: str | None
+    snapshot_at: float | None
+    created: float
+    updated: float
+
+
+class Storage:
+    """The SQLite database and the file tree beside it."""
+
+    def __init__(self, data_dir: Path) -> None:
+        self.data_dir = data_dir
+        data_dir.mkdir(parents=True, exist_ok=True)
+        for folder in ("worlds", "logs", "sessions"):
+            (data_dir / folder).mkdir(exist_ok=True)
+        self._lock = threading.RLock()
+        self._db = sqlite3.connect(
+            data_dir / DB_NAME, check_same_thread=False, isolation_level=None, timeout=10.0
+        )
+        self._db.row_factory = sqlite3.Row
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._migrate()
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    def _migrate(self) -> None:
+        with self._lock:
+            version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
+            if version > SCHEMA_VERSION:
+                raise RuntimeError(
+                    f"{self.data_dir / DB_NAME} has schema version {version}; this program "
+                    f"knows up to {SCHEMA_VERSION} — use a newer version or another --data-dir"
+                )
+            if version == 0:  # one script, one transaction: a crash leaves no half schema
+                self._db.executescript(
+                    "BEGIN;" + _SCHEMA + f"PRAGMA user_version = {SCHEMA_VERSION}; COMMIT;"
+                )
+
+    # ------------------------------------------------------------------ paths
+
+    def world_image_path(self, world_id: str) -> Path:
+        return self.data_dir / "worlds" / f"{_checked(world_id)}.png"
+
+    def world_yaml_path(self, world_id: str) -> Path:
+        return self.data_dir / "worlds" / f"{_checked(world_id)}.yaml"
+
+    def log_path(self, log_id: str) -> Path:
+        return self.data_dir / "logs" / f"{_checked(log_id)}.log"
+
+    def session_dir(self, session_id: str) -> Path:
+        return self.data_dir / "sessions" / _checked(session_id)
+
+    def session_log_path(self, session_id: str) -> Path:
+        return self.session_dir(session_id) / "log.jsonl"
+
+    def session_map_dir(self, session_id: str) -> Path:
+        return self.session_dir(session_id) / "map"
+
+    # ----------------------------------------------------------------- worlds
+
+    def add_world(self, record: WorldRecord) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO worlds VALUES (?, ?, ?, ?, ?, ?)",
+                (
+                    record.id,
+                    record.name,
+                    record.source,
+                    record.resolution_m,
+                    json.dumps(list(record.start)),
+                    record.created,
+                ),
+            )
+
+    def list_worlds(self) -> list[WorldRecord]:
+        with self._lock:
+            rows = self._db.execute("SELECT * FROM worlds ORDER BY created, id").fetchall()
+        return [_world(row) for row in rows]
+
+    def get_world(self, world_id: str) -> WorldRecord | None:
+        with self._lock:
+            row = self._db.execute("SELECT * FROM worlds WHERE id = ?", (world_id,)).fetchone()
+        return _world(row) if row is not None else None
+
+    # ------------------------------------------------------------------- logs
+
+    def add_log(self, record: LogRecord) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO logs VALUES (?, ?, ?, ?)",
+                (record.id, record.name, record.size_bytes, record.created),
+            )
+
+    def get_log(self, log_id: str) -> LogRecord | None:
+        with self._lock:
+            row = self._db.execute("SELECT * FROM logs WHERE id = ?", (log_id,)).fetchone()
+        if row is None:
+            return None
+        return LogRecord(row["id"], row["name"], int(row["size_bytes"]), float(row["created"]))
+
+    # --------------------------------------------------------------- sessions
+
+    def add_session(self, record: SessionRecord) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO sessions VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    record.id,
+                    record.world_id,
+                    record.log_id,
+                    json.dumps(record.settings),
+                    record.state,
+                    record.steps,
+                    json.dumps(record.stats),
+                    record.error,
+                    record.snapshot_at,
+                    record.created,
+                    record.updated,
+                ),
+            )
+
+    def update_session(
+        self,
+        session_id: str,
+        *,
+        state: str | None = None,
+        steps: int | None = None,
+        stats: dict[str, Any] | None = None,
+        error: str | None = None,
+        clear_error: bool = False,
+        snapshot_at: float | None = None,
+    ) -> None:
+        """Change the given fields (others stay) and stamp ``updated``."""
+        fields: dict[str, Any] = {"updated": time.time()}
+        if state is not None:
+            fields["state"] = state
+        if steps is not None:
+            fields["steps"] = steps
+        if stats is not None:
+            fields["stats_json"] = json.dumps(stats)
+        if error is not None or clear_error:
+            fields["error"] = error
+        if snapshot_at is not None:
+            fields["snapshot_at"] = snapshot_at
+        assignments = ", ".join(f"{name} = ?" for name in fields)
+        with self._lock:
+            self._db.execute(
+                f"UPDATE sessions SET {assignments} WHERE id = ?", (*fields.values(), session_id)
+            )
+
+    def list_sessions(self) -> list[SessionRecord]:
+        with self._lock:
+            rows = self._db.execute("SELECT * FROM sessions ORDER BY created, id").fetchall()
+        return [_session(row) for row in rows]
+
+    def get_session(self, session_id: str) -> SessionRecord | None:
+        with self._lock:
+            row = self._db.execute("SELECT * FROM sessions WHERE id = ?", (session_id,)).fetchone()
+        return _session(row) if row is not None else None
+
+    def delete_session(self, session_id: str) -> None:
+        with self._lock:
+            self._db.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
+
+
+def _checked(value: str) -> str:
+    """Refuse anything but our own ids before it becomes part of a path."""
+    if not is_valid_id(value):
+        raise ValueError(f"not a storage id: {value!r}")
+    return value
+
+
+def _world(row: sqlite3.Row) -> WorldRecord:
+    x, y, theta = json.loads(row["start_json"])
+    return WorldRecord(
+        row["id"],
+        row["name"],
+        row["source"],
+        float(row["resolution_m"]),
+        (float(x), float(y), float(theta)),
+        float(row["created"]),
+    )
+
+
+def _session(row: sqlite3.Row) -> SessionRecord:
+    return SessionRecord(
+        id=row["id"],
+        world_id=row["world_id"],
+        log_id=row["log_id"],
+        settings=json.loads(row["settings_json"]),
+        state=row["state"],
+        steps=int(row["steps"]),
+        stats=json.loads(row["stats_json"]),
+        error=row["error"],
+        snapshot_at=row["snapshot_at"],
+        created=float(row["created"]),
+        updated=float(row["updated"]),
+    )

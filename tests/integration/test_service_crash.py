@@ -1,0 +1,166 @@
+"""Kill -9 the real server mid-run, restart it, and check that nothing it had saved is lost."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+SNAPSHOT_INTERVAL_S = 5.0  # ServiceSettings' default, which `serve` uses
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+class Server:
+    def __init__(self, data_dir: Path, log_path: Path) -> None:
+        self.port = free_port()
+        self.log = log_path.open("ab")
+        self.process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "backend",
+                "serve",
+                "--port",
+                str(self.port),
+                "--data-dir",
+                str(data_dir),
+            ],
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            assert self.process.poll() is None, log_path.read_text()
+            try:
+                self.get("/api/health")
+                return
+            except OSError:
+                time.sleep(0.1)
+        raise AssertionError("the server did not come up")
+
+    def url(self, path: str) -> str:
+        return f"http://127.0.0.1:{self.port}{path}"
+
+    def get(self, path: str) -> Any:
+        with urllib.request.urlopen(self.url(path), timeout=10) as reply:
+            return json.load(reply)
+
+    def download(self, path: str) -> bytes:
+        with urllib.request.urlopen(self.url(path), timeout=30) as reply:
+            return bytes(reply.read())
+
+    def post(self, path: str, body: dict[str, Any]) -> Any:
+        request = urllib.request.Request(
+            self.url(path),
+            data=json.dumps(body).encode(),
+            headers={"Content-Type": "application/json"},
+            method="POST",
+        )
+        with urllib.request.urlopen(request, timeout=30) as reply:
+            return json.load(reply)
+
+    def kill(self) -> float:
+        self.process.send_signal(signal.SIGKILL)
+        killed_at = time.time()
+        self.process.wait(timeout=10)
+        return killed_at
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            self.process.wait(timeout=20)
+        self.log.close()
+
+
+def wait_until(predicate: Any, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_kill_9_and_restart_keeps_every_session(tmp_path: Path) -> None:
+    data_dir = tmp_path / "data"
+    log_path = tmp_path / "server.log"
+    server = Server(data_dir, log_path)
+    try:
+        body = {"world_id": "arena", "particles": 20, "seed": 2, "speed": 0}
+        finished = server.post("/api/sessions", {**body, "max_steps": 15, "autostart": True})["id"]
+        wait_until(
+            lambda: server.get(f"/api/sessions/{finished}")["state"] == "finished", 60, "the run"
+        )
+        finished_files = {
+            name: server.download(f"/api/sessions/{finished}/{name}")
+            for name in (
+                "map.pgm",
+                "map.yaml",
+                "map.png",
+                "map.npy",
+                "map_quadtree.pickle",
+                "trajectory.csv",
+                "map.zip",
+                "log.jsonl",
+            )
+        }
+
+        running = server.post(
+            "/api/sessions",
+            {**body, "max_steps": 100_000, "policy": "wall-follow", "autostart": True},
+        )["id"]
+        idle = server.post("/api/sessions", {**body, "max_steps": 10})["id"]
+        # Run long enough for a periodic snapshot after the first one.
+        wait_until(
+            lambda: (server.get(f"/api/sessions/{running}")["snapshot_at"] or 0) > 0,
+            30,
+            "a snapshot",
+        )
+        time.sleep(SNAPSHOT_INTERVAL_S + 2.5)
+        assert server.get(f"/api/sessions/{running}")["state"] == "running"
+        killed_at = server.kill()
+    finally:
+        server.stop()
+
+    server = Server(data_dir, log_path)
+    try:
+        listed = {s["id"]: s for s in server.get("/api/sessions")}
+        assert set(listed) == {finished, running, idle}
+        assert listed[finished]["state"] == "finished" and listed[finished]["steps"] == 15
+        for name, content in finished_files.items():
+            assert server.download(f"/api/sessions/{finished}/{name}") == content, name
+
+        crashed = listed[running]
+        assert crashed["state"] == "failed" and "server stopped" in crashed["error"]
+        age_s = killed_at - crashed["snapshot_at"]
+        assert 0 <= age_s <= SNAPSHOT_INTERVAL_S + 0.5, age_s
+        pgm = server.download(f"/api/sessions/{running}/map.pgm")
+        assert pgm.startswith(b"P5")
+        csv_rows = server.download(f"/api/sessions/{running}/trajectory.csv").decode().splitlines()
+        assert csv_rows[0] == "t,x,y,theta" and len(csv_rows) > 2
+        assert len(server.download(f"/api/sessions/{running}/map.zip")) > 0
+        log_lines = server.download(f"/api/sessions/{running}/log.jsonl").splitlines()
+        assert len(log_lines) >= len(csv_rows)  # the log is flushed every step
+        assert listed[idle]["state"] == "failed"
+        try:
+            server.download(f"/api/sessions/{idle}/map.pgm")
+            raise AssertionError("an idle session has no map")
+        except urllib.error.HTTPError as error:
+            assert error.code == 404
+        # The data directory holds only server-made names.
+        assert sorted(os.listdir(data_dir / "sessions")) == sorted([finished, running, idle])
+    finally:
+        server.stop()

@@ -1,0 +1,254 @@
+import io
+import time
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from fastapi.testclient import TestClient
+
+from backend.service.app import create_app
+from backend.service.config import ServiceSettings
+from backend.service.routes_sessions import DOWNLOADS
+
+SETTINGS = ServiceSettings(max_running_sessions=2, max_particles=50, max_steps=500)
+
+
+@pytest.fixture
+def client(tmp_path: Path) -> Iterator[TestClient]:
+    app = create_app(tmp_path / "data", frontend_dist=tmp_path / "none", settings=SETTINGS)
+    with TestClient(app) as c:
+        yield c
+
+
+def create(client: TestClient, **body: object) -> str:
+    reply = client.post(
+        "/api/sessions", json={"world_id": "arena", "particles": 10, "max_steps": 5, **body}
+    )
+    assert reply.status_code == 201, reply.text
+    return str(reply.json()["id"])
+
+
+def wait_for(client: TestClient, session_id: str, state: str) -> dict:
+    for _ in range(1000):
+        info = client.get(f"/api/sessions/{session_id}").json()
+        if info["state"] == state:
+            return info
+        time.sleep(0.01)
+    raise AssertionError(f"session never reached {state}: {info}")
+
+
+def control(client: TestClient, session_id: str, action: str, **extra: object):  # type: ignore[no-untyped-def]
+    return client.post(f"/api/sessions/{session_id}/control", json={"action": action, **extra})
+
+
+def test_create_list_get_and_delete(client: TestClient) -> None:
+    session_id = create(client, seed=7)
+    info = client.get(f"/api/sessions/{session_id}").json()
+    assert info["state"] == "created" and info["steps"] == 0 and info["live"] is True
+    assert info["settings"]["particles"] == 10 and info["settings"]["seed"] == 7
+    assert info["websocket_url"] == f"/ws/sessions/{session_id}"
+    assert [s["id"] for s in client.get("/api/sessions").json()] == [session_id]
+    assert client.delete(f"/api/sessions/{session_id}").status_code == 204
+    assert client.get(f"/api/sessions/{session_id}").status_code == 404
+    assert client.get("/api/sessions").json() == []
+
+
+def test_run_to_the_step_limit(client: TestClient) -> None:
+    session_id = create(client)
+    reply = control(client, session_id, "start")
+    assert reply.status_code == 200 and reply.json()["state"] in ("running", "finished")
+    info = wait_for(client, session_id, "finished")
+    assert info["steps"] == 5
+    stats = info["stats"]
+    assert stats["steps"] == 5
+    assert stats["scans_per_s"] > 0
+    assert 0 < stats["effective_sample_size"] <= 10
+    assert stats["position_error_m"] >= 0
+
+
+def test_pause_step_stop_reset(client: TestClient) -> None:
+    session_id = create(client, max_steps=500, speed=0.001)  # slow: one step at a time
+    assert control(client, session_id, "step").json()["steps"] == 1
+    assert control(client, session_id, "step").json()["state"] == "paused"
+    assert control(client, session_id, "start").json()["state"] == "running"
+    assert control(client, session_id, "pause").json()["state"] == "paused"
+    assert control(client, session_id, "speed", speed=0).json()["settings"]["speed"] == 0
+    assert control(client, session_id, "stop").json()["state"] == "finished"
+    reply = control(client, session_id, "start")
+    assert reply.status_code == 409 and "reset" in reply.json()["detail"]
+    info = control(client, session_id, "reset").json()
+    assert (info["state"], info["steps"]) == ("created", 0)
+
+
+def test_teleop_through_rest(client: TestClient) -> None:
+    session_id = create(client, policy="teleop", max_steps=50)
+    control(client, session_id, "step")
+    assert control(client, session_id, "teleop", command="forward").status_code == 200
+    control(client, session_id, "step")
+    reply = control(client, session_id, "teleop", command="fly")
+    assert reply.status_code == 422 and "unknown teleop command" in reply.json()["detail"]
+    other = create(client)
+    assert control(client, other, "teleop", command="forward").status_code == 409
+
+
+def test_more_running_sessions_than_the_limit_is_429(client: TestClient) -> None:
+    ids = [create(client, max_steps=500, speed=0.001) for _ in range(3)]
+    assert control(client, ids[0], "start").status_code == 200
+    assert control(client, ids[1], "start").status_code == 200
+    reply = control(client, ids[2], "start")
+    assert reply.status_code == 429 and "limit" in reply.json()["detail"]
+    reply = client.post(
+        "/api/sessions", json={"world_id": "arena", "particles": 10, "autostart": True}
+    )
+    assert reply.status_code == 429
+    control(client, ids[0], "pause")
+    assert control(client, ids[2], "start").status_code == 200
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "words"),
+    [
+        ({"world_id": "arena", "particles": 51}, 422, "particles"),
+        ({"world_id": "arena", "particles": 0}, 422, "particles"),
+        ({"world_id": "arena", "max_steps": 501}, 422, "max_steps"),
+        ({"world_id": "arena", "speed": -1}, 422, "speed"),
+        ({"world_id": "arena", "policy": "dance"}, 422, "policy"),
+        ({"world_id": "nowhere"}, 404, "world"),
+        ({"log_id": "f" * 32}, 404, "log"),
+        ({"log_id": "../../etc/passwd"}, 404, "log"),
+        ({}, 422, "world_id"),
+        ({"world_id": "arena", "log_id": "x"}, 422, "not both"),
+        ({"world_id": "arena", "particles": "many"}, 422, "particles"),
+    ],
+)
+def test_bad_sessions_are_refused(client: TestClient, body: dict, status: int, words: str) -> None:
+    reply = client.post("/api/sessions", json={"particles": 10, "max_steps": 5, **body})
+    assert reply.status_code == status, reply.text
+    assert words in reply.json()["detail"]
+    assert client.get("/api/sessions").json() == []
+
+
+def test_unknown_ids_and_actions(client: TestClient) -> None:
+    missing = "0" * 32
+    assert client.get(f"/api/sessions/{missing}").status_code == 404
+    assert control(client, missing, "start").status_code == 404
+    assert client.delete(f"/api/sessions/{missing}").status_code == 404
+    assert client.get(f"/api/sessions/{missing}/map.pgm").status_code == 404
+    session_id = create(client)
+    assert control(client, session_id, "dance").status_code == 422
+    assert client.get(f"/api/sessions/{session_id}/secret.txt").status_code == 404
+    reply = client.get(f"/api/sessions/{session_id}/map.pgm")
+    assert reply.status_code == 404 and "not there yet" in reply.json()["detail"]
+
+
+def test_downloads_parse(client: TestClient) -> None:
+    session_id = create(client, max_steps=8)
+    control(client, session_id, "start")
+    wait_for(client, session_id, "finished")
+    files = {}
+    for name in DOWNLOADS:
+        reply = client.get(f"/api/sessions/{session_id}/{name}")
+        assert reply.status_code == 200, name
+        files[name] = reply.content
+
+    pgm = files["map.pgm"]
+    header = [line for line in pgm.split(b"\n")[:5] if not line.startswith(b"#")]
+    magic, size, maxval = header[:3]
+    cols, rows = (int(v) for v in size.split())
+    assert magic == b"P5" and maxval == b"255"
+    cells = np.frombuffer(pgm[-rows * cols :], dtype=np.uint8)
+    assert set(np.unique(cells)) <= {0, 205, 254} and (cells == 0).any() and (cells == 254).any()
+
+    doc = yaml.safe_load(files["map.yaml"])
+    assert set(doc) >= {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"}
+    assert doc["image"] == "map.pgm" and doc["negate"] == 0
+
+    lines = files["trajectory.csv"].decode().splitlines()
+    assert lines[0] == "t,x,y,theta" and len(lines) == 9
+    assert [float(v) for v in lines[1].split(",")][1:] == [0.0, 0.0, 0.0]
+
+    grid = np.load(io.BytesIO(files["map.npy"]), allow_pickle=False)
+    assert grid.shape == (rows, cols)
+    assert set(np.unique(grid)) <= {-1, 0, 100}
+    assert files["map.png"].startswith(b"\x89PNG")
+
+    log = files["log.jsonl"].decode().splitlines()
+    assert '"type": "header"' in log[0] and len(log) == 9
+
+    archive = zipfile.ZipFile(io.BytesIO(files["map.zip"]))
+    names = set(archive.namelist())
+    assert names == {
+        "map.pgm",
+        "map.yaml",
+        "map.png",
+        "map.npy",
+        "map_quadtree.pickle",
+        "trajectory.csv",
+    }
+    assert archive.read("map.pgm") == pgm
+
+
+def test_replay_an_uploaded_log(client: TestClient) -> None:
+    recorded = create(client, max_steps=6)
+    control(client, recorded, "start")
+    wait_for(client, recorded, "finished")
+    log = client.get(f"/api/sessions/{recorded}/log.jsonl").content
+    reply = client.post("/api/logs", files={"log": ("../run.jsonl", log, "application/jsonl")})
+    assert reply.status_code == 201, reply.text
+    replay = create(client, world_id=None, log_id=reply.json()["id"], max_steps=100)
+    control(client, replay, "start")
+    info = wait_for(client, replay, "finished")
+    assert info["steps"] == 6 and info["settings"]["policy"] is None
+    assert (
+        client.get(f"/api/sessions/{replay}/map.pgm").content
+        == client.get(f"/api/sessions/{recorded}/map.pgm").content
+    )
+
+
+def test_bad_log_uploads(client: TestClient) -> None:
+    reply = client.post("/api/logs", files={"log": ("x.log", b"hello world\n", "text/plain")})
+    assert reply.status_code == 422 and "line 1" in reply.json()["detail"]
+    reply = client.post("/api/logs", files={"log": ("x.log", b"", "text/plain")})
+    assert reply.status_code == 422
+    for junk in (bytes(range(256)) * 4, b"\x1f\x8b" + b"\x00" * 50, b'{"type": "header"}\n'):
+        reply = client.post("/api/logs", files={"log": ("x.log", junk, "text/plain")})
+        assert reply.status_code == 422, junk[:20]
+        assert isinstance(reply.json()["detail"], str)
+
+
+def test_restart_lists_sessions_and_marks_active_ones_failed(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    with TestClient(create_app(data, settings=SETTINGS)) as c:
+        done = create(c, max_steps=4)
+        control(c, done, "start")
+        wait_for(c, done, "finished")
+        pgm = c.get(f"/api/sessions/{done}/map.pgm").content
+        idle = create(c)
+    with TestClient(create_app(data, settings=SETTINGS)) as c:
+        listed = {s["id"]: s for s in c.get("/api/sessions").json()}
+        assert listed[done]["state"] == "finished" and listed[done]["live"] is False
+        assert listed[idle]["state"] == "failed" and "server stopped" in listed[idle]["error"]
+        assert c.get(f"/api/sessions/{done}/map.pgm").content == pgm
+        assert control(c, done, "start").status_code == 409
+        assert c.delete(f"/api/sessions/{done}").status_code == 204
+
+
+def test_openapi_documents_the_contract(client: TestClient) -> None:
+    spec = client.get("/openapi.json").json()
+    for path in (
+        "/api/health",
+        "/api/worlds",
+        "/api/worlds/{world_id}",
+        "/api/worlds/{world_id}/image",
+        "/api/sessions",
+        "/api/sessions/{session_id}",
+        "/api/sessions/{session_id}/control",
+        "/api/sessions/{session_id}/{file_name}",
+        "/api/logs",
+    ):
+        assert path in spec["paths"], path
+    assert "SessionIn" in spec["components"]["schemas"]
+    assert client.get("/docs").status_code == 200
