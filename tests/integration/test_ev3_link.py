@@ -598,8 +598,16 @@ def test_a_restarted_agent_is_noticed_and_odometry_goes_on_without_a_jump(
         before = link.scan().odom
         proxy.target_port = replacement.port
         proxy.cut()
-        assert wait_for(lambda: link.connected and link.welcome["agent_id"] != first_id)
-        assert changes[0][0] is False and changes[-1] == (True, None)
+        # The callback runs on the link's thread just after it marks itself connected.
+        assert wait_for(
+            lambda: (
+                link.connected
+                and link.welcome["agent_id"] != first_id
+                and bool(changes)
+                and changes[-1] == (True, None)
+            )
+        )
+        assert changes[0][0] is False
         assert replacement.hardware.encoder_counts() == (0, 0)
         after = link.scan().odom
         assert after == pytest.approx(before)  # no jump back to the new agent's zero counts
