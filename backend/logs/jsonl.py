@@ -4,7 +4,9 @@
     {"type": "step", "t": 0.0, "odom": [x, y, theta], "scan": [r0, null, ...], "truth": [x, y, theta]}
 
 Ranges are metres; ``null`` is a beam that saw nothing within range. ``truth``
-appears only in logs recorded in the simulator.
+appears only in logs recorded in the simulator. A malformed line is an error
+naming its line number, except a last line cut off by a crash (no newline, not
+JSON), which ends the log: the steps before it are all complete.
 """
 
 from __future__ import annotations
@@ -131,6 +133,8 @@ def parse_header(path: str | Path, line_number: int, line: str) -> LogHeader:
 def _steps(path: Path, lines: Iterator[tuple[int, str]], beam_count: int) -> Iterator[Observation]:
     previous_t = -math.inf
     for line_number, line in lines:
+        if _cut_off_by_a_crash(line):
+            return  # the writer died mid-line: everything before it is a complete log
         observation = parse_step(path, line_number, line, beam_count)
         if observation.t < previous_t:
             raise LogFormatError(
@@ -138,6 +142,21 @@ def _steps(path: Path, lines: Iterator[tuple[int, str]], beam_count: int) -> Ite
             )
         previous_t = observation.t
         yield observation
+
+
+def _cut_off_by_a_crash(line: str) -> bool:
+    """True for a last line without its newline that is not JSON: a write cut short by a crash.
+
+    The writer flushes whole lines, so only the very last line of a log can be
+    cut short; treating it as the end keeps every complete step of the run.
+    """
+    if line.endswith("\n"):
+        return False
+    try:
+        json.loads(line)
+    except json.JSONDecodeError:
+        return True
+    return False
 
 
 def parse_step(path: str | Path, line_number: int, line: str, beam_count: int) -> Observation:

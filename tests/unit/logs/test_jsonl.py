@@ -148,3 +148,35 @@ def test_header_errors_surface_when_the_log_is_opened(tmp_path: Path) -> None:
     path.write_text(GOOD_HEADER.replace('"version": 1', '"version": 7') + "\n")
     with pytest.raises(LogFormatError):
         read_jsonl_log(path)  # not only when the steps are read
+
+
+def test_a_last_line_cut_off_by_a_crash_ends_the_log(tmp_path: Path) -> None:
+    path = tmp_path / "crashed.jsonl"
+    header = LogHeader(sensor=SENSOR)
+    with path.open("w") as stream:
+        writer = LogWriter(stream, header)
+        for i in range(3):
+            writer.write(
+                Observation(
+                    t=float(i), odom=Pose(0.1 * i, 0, 0), ranges_m=np.full(SENSOR.beam_count, 0.5)
+                )
+            )
+        stream.write('{"type": "step", "t": 3.0, "odom": [0.3, 0')  # the process died here
+    steps = list(read_jsonl_log(path).steps)
+    assert [s.t for s in steps] == [0.0, 1.0, 2.0]
+
+
+def test_a_malformed_line_in_the_middle_is_still_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "broken.jsonl"
+    with path.open("w") as stream:
+        writer = LogWriter(stream, LogHeader(sensor=SENSOR))
+        writer.write(
+            Observation(t=0.0, odom=Pose(0, 0, 0), ranges_m=np.full(SENSOR.beam_count, 0.5))
+        )
+        stream.write('{"type": "step", "t": 1.0, "odom": [0.3, 0\n')
+        writer.write(
+            Observation(t=2.0, odom=Pose(0, 0, 0), ranges_m=np.full(SENSOR.beam_count, 0.5))
+        )
+    with pytest.raises(LogFormatError) as caught:
+        list(read_jsonl_log(path).steps)
+    assert caught.value.line_number == 3
