@@ -21,6 +21,7 @@ SUITES = {
     "sim": "backend.bench.sim_speed",
     "slam": "backend.bench.slam_accuracy",
     "service": "backend.bench.service_load",
+    "dashboard": "backend.bench.dashboard_fps",
 }
 
 

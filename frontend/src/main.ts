@@ -1,9 +1,34 @@
-/** Entry point of the dashboard: wires the page's elements to their modules. */
+/**
+ * Entry point of the dashboard: wires the page's elements to their modules.
+ *
+ * Debug hook (read-only, for the end-to-end tests and for curious users in the console):
+ * `window.__ev3slam` has getters `sessionId`, `state`, `step`, `pose` (best particle, map frame),
+ * `truth`, `tileCount`, `occupiedCells`, `framesReceived`, `framesApplied`, `framesDrawn`,
+ * `drawMs`, `connection` (the WebSocket state: idle, connecting, connected, waiting, closed),
+ * and one action, `dropConnection()`, which closes the WebSocket as a network failure would
+ * (the dashboard then reconnects and resynchronises from the snapshot).
+ *
+ * `?bench=1` runs the drawing benchmark instead of the app (see bench.ts).
+ */
 
+import { Api, ApiError, type Policy, type SessionInfo, type World } from "./api";
+import { attachCanvasInput } from "./canvas_input";
+import { buttonStates, listenForKeys, type TeleopCommand } from "./controls";
+import { updateDownloads } from "./downloads";
+import { Ev3Panel, serverSupportsEv3 } from "./ev3";
 import { checkHealth, showHealth } from "./health";
+import { SessionModel } from "./model";
+import type { Frame } from "./protocol";
+import { Renderer } from "./renderer";
+import { formatStats, showStats } from "./stats";
+import { describeLink, type LinkState, SessionStream } from "./stream";
+import { browserSurfaces } from "./tile_cache";
+import { WorldPicker } from "./worlds";
 
 /** How often the connection indicator asks the server again. */
 const HEALTH_POLL_MS = 10_000;
+/** How often a running session's REST record is refreshed (snapshots come every 5 s). */
+const SESSION_POLL_MS = 3_000;
 
 function byTestId<T extends HTMLElement>(testId: string): T {
   const element = document.querySelector<T>(`[data-testid="${testId}"]`);
@@ -11,6 +36,12 @@ function byTestId<T extends HTMLElement>(testId: string): T {
     throw new Error(`index.html has no element with data-testid="${testId}"`);
   }
   return element;
+}
+
+function byId<T extends HTMLElement>(id: string): T {
+  const element = document.getElementById(id);
+  if (element === null) throw new Error(`index.html has no element with id="${id}"`);
+  return element as T;
 }
 
 function watchHealth(indicator: HTMLElement): void {
@@ -22,4 +53,462 @@ function watchHealth(indicator: HTMLElement): void {
   void poll();
 }
 
+interface RunSettings {
+  source: "sim" | "log" | "ev3";
+  world_id: string;
+  policy: Policy;
+  particles: number;
+  max_steps: number;
+  speed: number;
+}
+
+class Dashboard {
+  readonly api = new Api();
+  readonly model = new SessionModel(browserSurfaces);
+  readonly renderer: Renderer;
+  readonly worlds: WorldPicker;
+  readonly ev3: Ev3Panel;
+  stream: SessionStream | null = null;
+  session: SessionInfo | null = null;
+  private settings: RunSettings | null = null;
+  private shownSeq = -2;
+  private shownState = "";
+  private pollTimer: number | null = null;
+  /** After a pause or the end: the snapshot time to see replaced (undefined: not waiting). */
+  private finalBaseline: number | null | undefined = undefined;
+  private finalPolls = 0;
+  private busy = false;
+
+  private readonly buttons = {
+    start: byTestId<HTMLButtonElement>("start"),
+    pause: byTestId<HTMLButtonElement>("pause"),
+    step: byTestId<HTMLButtonElement>("step"),
+    reset: byTestId<HTMLButtonElement>("reset"),
+  };
+  private readonly fields = {
+    policy: byId<HTMLSelectElement>("policy"),
+    particles: byId<HTMLInputElement>("particles"),
+    speed: byId<HTMLSelectElement>("speed"),
+    maxSteps: byId<HTMLInputElement>("max-steps"),
+  };
+  private readonly sessionError = byTestId<HTMLElement>("session-error");
+  private readonly link = byTestId<HTMLElement>("connection");
+  private readonly badge = byId<HTMLElement>("state-badge");
+  private readonly downloads = byTestId<HTMLElement>("download-menu");
+
+  constructor() {
+    const canvas = byTestId<HTMLCanvasElement>("map-canvas");
+    this.renderer = new Renderer(canvas, this.model);
+    new ResizeObserver(() => this.renderer.resize()).observe(canvas);
+    attachCanvasInput(this.renderer, byId("cursor"));
+    this.renderer.onDrawn = () => this.afterDraw();
+
+    this.worlds = new WorldPicker(this.api, {
+      gallery: byTestId("world-gallery"),
+      fileInput: byTestId("world-upload"),
+      dropZone: byId("drop-zone"),
+      dropText: byId("drop-text"),
+      previewWrap: byId("preview-wrap"),
+      preview: byId("upload-preview"),
+      startHint: byId("start-hint"),
+      resolution: byId("upload-resolution"),
+      name: byId("upload-name"),
+      submit: byId("upload-submit"),
+      clearStart: byId("start-clear"),
+      form: byId("upload-form"),
+      error: byTestId("error"),
+    });
+    this.worlds.onSelect = (world) => this.selectWorld(world);
+
+    this.buttons.start.addEventListener("click", () => void this.run("start"));
+    this.buttons.step.addEventListener("click", () => void this.run("step"));
+    this.buttons.pause.addEventListener("click", () => void this.control("pause"));
+    this.buttons.reset.addEventListener("click", () => void this.control("reset"));
+    this.fields.speed.addEventListener("change", () => void this.changeSpeed());
+    for (const field of [this.fields.policy, this.fields.particles, this.fields.maxSteps]) {
+      field.addEventListener("input", () => this.updateButtons()); // other settings: a new run
+    }
+    byId("fit").addEventListener("click", () => this.renderer.fit());
+    for (const layer of ["world", "truth", "trajectory", "particles", "scan"] as const) {
+      const box = byId<HTMLInputElement>(`layer-${layer}`);
+      box.addEventListener("change", () => {
+        this.renderer.layers[layer] = box.checked;
+        this.renderer.invalidate();
+      });
+    }
+    listenForKeys(
+      window,
+      () => this.session !== null && this.settings?.policy === "teleop",
+      (command) => this.teleop(command),
+    );
+    window.addEventListener("keydown", (event) => {
+      if ((event.key === "f" || event.key === "F") && event.target === this.renderer.canvas) this.renderer.fit();
+    });
+    updateDownloads(this.downloads, null, false);
+    this.ev3 = new Ev3Panel(this.api, {
+      fields: byId("ev3-fields"),
+      host: byTestId("ev3-host"),
+      port: byId("ev3-port"),
+      token: byId("ev3-token"),
+      connect: byTestId("ev3-connect"),
+      disconnect: byId("ev3-disconnect"),
+      status: byId("ev3-status"),
+      battery: byId("ev3-battery"),
+      note: byId("ev3-note"),
+      error: byTestId("ev3-error"),
+    });
+    this.ev3.onConnect = (target) => this.connectEv3(target);
+    this.ev3.onDisconnect = async (id) => {
+      if (this.session?.id === id && ["created", "running", "paused", "disconnected"].includes(this.model.state)) {
+        this.session = await this.api.control(id, "stop");
+      }
+    };
+    this.updateButtons();
+    this.renderer.start();
+  }
+
+  async init(): Promise<void> {
+    void serverSupportsEv3().then((yes) => {
+      if (yes) {
+        this.ev3.setAvailable(
+          true,
+          "Runs ev3_agent on the brick (see ev3_agent/README.md); the policy, particles and step limit come from Run.",
+        );
+      }
+    });
+    await this.worlds.load();
+    const match = /session=([0-9a-f]+)/.exec(window.location.hash);
+    if (match?.[1]) {
+      try {
+        const info = await this.api.getSession(match[1]);
+        if (info.world_id) {
+          const world = this.worlds.worlds.find((w) => w.id === info.world_id);
+          if (world) this.worlds.select(world);
+        }
+        this.attach(info);
+      } catch {
+        window.history.replaceState(null, "", window.location.pathname + window.location.search);
+      }
+    }
+  }
+
+  // ------------------------------------------------------------------ worlds
+
+  private selectWorld(world: World): void {
+    byId("empty-note").hidden = true;
+    this.renderer.preview = {
+      id: world.id,
+      image_url: world.image_url,
+      resolution_m: world.resolution_m,
+      origin: world.origin,
+      width_px: world.width_px,
+      height_px: world.height_px,
+      map_to_world: world.start,
+    };
+    if (this.session === null || this.session.world_id !== world.id) {
+      this.detach();
+      this.renderer.view.userMoved = false;
+      this.renderer.fit();
+    }
+    this.updateButtons();
+  }
+
+  // ----------------------------------------------------------------- sessions
+
+  private wanted(): RunSettings | null {
+    const world = this.worlds.selected;
+    if (world === null) return null;
+    return {
+      source: "sim",
+      world_id: world.id,
+      policy: this.fields.policy.value as Policy,
+      particles: Math.round(Number(this.fields.particles.value) || 100),
+      max_steps: Math.round(Number(this.fields.maxSteps.value) || 1000),
+      speed: Number(this.fields.speed.value) || 0,
+    };
+  }
+
+  private reusable(wanted: RunSettings): boolean {
+    const s = this.settings;
+    if (this.session === null || s === null || !this.session.live) return false;
+    const state = this.model.state === "connecting" ? this.session.state : this.model.state;
+    if (s.source === "ev3") return ["created", "paused", "disconnected"].includes(state);
+    if (!["created", "paused"].includes(state)) return false;
+    return (
+      s.world_id === wanted.world_id &&
+      s.policy === wanted.policy &&
+      s.particles === wanted.particles &&
+      s.max_steps === wanted.max_steps
+    );
+  }
+
+  /** Start (or step) the session, creating one first when the settings call for a new one. */
+  private async run(action: "start" | "step"): Promise<void> {
+    const wanted = this.wanted();
+    if (wanted === null) {
+      this.showSessionError("Pick a world first.");
+      return;
+    }
+    await this.guard(async () => {
+      if (!this.reusable(wanted)) {
+        const { id } = await this.api.createSession(wanted);
+        const info = await this.api.getSession(id);
+        this.attach(info);
+      }
+      const id = this.session?.id;
+      if (id === undefined) return;
+      if (this.settings?.source !== "ev3" && this.session?.settings.speed !== wanted.speed && action === "start") {
+        await this.api.setSpeed(id, wanted.speed);
+      }
+      this.session = await this.api.control(id, action);
+      this.updateButtons();
+    });
+  }
+
+  /** Create a session that drives a real EV3 with the Run panel's policy, and show it. */
+  private async connectEv3(target: { host: string; port: number; token: string }): Promise<string> {
+    const wanted = this.wanted();
+    const { id } = await this.api.createSession({
+      source: "ev3",
+      ...target,
+      policy: (this.fields.policy.value as Policy) ?? "teleop",
+      particles: wanted?.particles ?? 100,
+      max_steps: wanted?.max_steps ?? 1000,
+    });
+    this.attach(await this.api.getSession(id));
+    return id;
+  }
+
+  private async control(action: "pause" | "reset"): Promise<void> {
+    const id = this.session?.id;
+    if (id === undefined) return;
+    await this.guard(async () => {
+      this.session = await this.api.control(id, action);
+      this.updateButtons();
+    });
+  }
+
+  private async changeSpeed(): Promise<void> {
+    const id = this.session?.id;
+    if (id === undefined || !this.session?.live || this.settings?.source === "ev3") return;
+    const speed = Number(this.fields.speed.value) || 0;
+    const state = this.model.state === "connecting" ? this.session.state : this.model.state;
+    if (!["created", "running", "paused", "disconnected"].includes(state)) return;
+    // not behind the busy guard: a speed change must not be lost while a start is in flight
+    try {
+      this.session = await this.api.setSpeed(id, speed);
+      if (this.settings !== null) this.settings.speed = speed;
+    } catch (error) {
+      this.showSessionError(error instanceof ApiError ? error.message : String(error));
+    }
+  }
+
+  private teleop(command: TeleopCommand): void {
+    const id = this.session?.id;
+    if (id === undefined) return;
+    if (this.stream?.send({ type: "teleop", command })) return;
+    this.api.teleop(id, command).catch((error: unknown) => this.showSessionError(String((error as Error).message)));
+  }
+
+  private async guard(work: () => Promise<void>): Promise<void> {
+    if (this.busy) return;
+    this.busy = true;
+    this.showSessionError(null);
+    try {
+      await work();
+    } catch (error) {
+      this.showSessionError(error instanceof ApiError ? error.message : String(error));
+    } finally {
+      this.busy = false;
+      this.updateButtons();
+    }
+  }
+
+  private showSessionError(message: string | null): void {
+    this.sessionError.textContent = message ?? "";
+    this.sessionError.hidden = message === null;
+  }
+
+  /** Show a session: open its stream (a snapshot first, then updates). */
+  private attach(info: SessionInfo): void {
+    this.detach();
+    this.session = info;
+    this.settings = {
+      source: info.settings.source ?? (info.log_id ? "log" : "sim"),
+      world_id: info.world_id ?? "",
+      policy: (info.settings.policy ?? "wall-follow") as Policy,
+      particles: Number(info.settings.particles ?? 0),
+      max_steps: Number(info.settings.max_steps ?? 0),
+      speed: Number(info.settings.speed ?? 0),
+    };
+    this.model.reset(info.id);
+    this.renderer.view.userMoved = false;
+    window.history.replaceState(null, "", `#session=${info.id}`);
+    const stream = new SessionStream(info.websocket_url, {
+      frame: (frame) => this.onFrame(frame),
+      state: (state) => this.onLink(state),
+    });
+    this.stream = stream;
+    stream.open();
+    updateDownloads(this.downloads, info.id, info.snapshot_at !== null, info.state !== "running");
+    this.schedulePoll();
+    if (this.settings.source === "ev3" && info.live) this.ev3.follow(info.id);
+  }
+
+  private detach(): void {
+    if (this.settings?.source === "ev3") this.ev3.follow(null);
+    this.stream?.close();
+    this.stream = null;
+    this.session = null;
+    this.settings = null;
+    this.model.reset(null);
+    updateDownloads(this.downloads, null, false);
+    this.onLink({ kind: "idle" });
+    if (this.pollTimer !== null) window.clearTimeout(this.pollTimer);
+    this.pollTimer = null;
+    this.finalBaseline = undefined;
+  }
+
+  private onFrame(frame: Frame): void {
+    if (frame.type === "error") {
+      this.showSessionError(frame.meta.detail);
+      return;
+    }
+    if (!this.model.apply(frame)) {
+      // an update we cannot place: reconnect, which starts with a fresh snapshot
+      this.stream?.drop();
+    }
+  }
+
+  private onLink(state: LinkState): void {
+    this.link.textContent = `stream: ${describeLink(state)}`;
+    this.link.dataset["state"] = state.kind;
+  }
+
+  private schedulePoll(delayMs = SESSION_POLL_MS): void {
+    if (this.pollTimer !== null) window.clearTimeout(this.pollTimer);
+    this.pollTimer = window.setTimeout(() => void this.refreshSession(), delayMs);
+  }
+
+  /** Ask the REST record again (it says when the map files are there to download). */
+  private async refreshSession(): Promise<void> {
+    this.pollTimer = null;
+    const id = this.session?.id;
+    if (id === undefined) return;
+    let again = false;
+    try {
+      const info = await this.api.getSession(id);
+      if (this.session?.id !== id) return;
+      this.session = info;
+      // after a pause or the end, the final snapshot (all files) replaces the running one
+      this.finalPolls += 1;
+      const pending =
+        this.finalBaseline !== undefined && info.snapshot_at === this.finalBaseline && this.finalPolls < 30;
+      if (!pending) this.finalBaseline = undefined;
+      const final = info.state !== "running" && !pending;
+      updateDownloads(this.downloads, id, info.snapshot_at !== null, final);
+      byId("downloads-hint").hidden = info.snapshot_at !== null;
+      if (info.error) this.showSessionError(info.error);
+      again = pending || info.snapshot_at === null || ["running", "created"].includes(info.state);
+    } catch {
+      again = true; // the connection indicator already says when the server is gone
+    }
+    if (again && this.session?.id === id) this.schedulePoll(this.finalBaseline !== undefined ? 500 : SESSION_POLL_MS);
+  }
+
+  private afterDraw(): void {
+    const model = this.model;
+    if (model.seq === this.shownSeq && model.state === this.shownState) return;
+    this.shownSeq = model.seq;
+    const stateChanged = model.state !== this.shownState;
+    this.shownState = model.state;
+    showStats(document, formatStats(model.stats, this.settings?.max_steps ?? null, model.step));
+    if (this.settings?.source === "ev3") this.ev3.showLink(model.stats.link_connected, model.stats.link_error);
+    if (stateChanged) {
+      this.badge.textContent = model.state === "none" ? "no session" : model.state;
+      this.badge.dataset["state"] = model.state;
+      this.updateButtons();
+      if (["paused", "finished", "failed", "disconnected"].includes(model.state) && this.session !== null) {
+        // the final snapshot is written when the run pauses or ends: wait for a newer one
+        this.finalBaseline = this.session.snapshot_at;
+        this.finalPolls = 0;
+        updateDownloads(this.downloads, this.session.id, this.session.snapshot_at !== null, false);
+        this.schedulePoll(300);
+      }
+    }
+  }
+
+  private updateButtons(): void {
+    const state = this.session === null ? "none" : this.model.state === "connecting" ? this.session.state : this.model.state;
+    const s = buttonStates(state, this.worlds.selected !== null);
+    const wanted = this.wanted();
+    const fresh = wanted !== null && !this.reusable(wanted) && state !== "running";
+    this.buttons.start.disabled = this.busy || !(s.start || fresh);
+    this.buttons.start.textContent = fresh && this.session !== null ? "New run" : s.startLabel;
+    this.buttons.pause.disabled = this.busy || !s.pause;
+    this.buttons.step.disabled = this.busy || !(s.step || fresh);
+    this.buttons.reset.disabled = this.busy || !s.reset;
+  }
+
+  /** The debug hook (see the module comment). */
+  debugHook(): object {
+    const app = this;
+    return Object.freeze({
+      get sessionId() {
+        return app.model.sessionId;
+      },
+      get state() {
+        return app.model.state;
+      },
+      get step() {
+        return app.model.step;
+      },
+      get pose() {
+        return app.model.pose ? [...app.model.pose] : null;
+      },
+      get truth() {
+        return app.model.truth ? [...app.model.truth] : null;
+      },
+      get tileCount() {
+        return app.model.tiles.size;
+      },
+      get occupiedCells() {
+        return app.model.tiles.occupiedCells;
+      },
+      get framesReceived() {
+        return app.stream?.framesReceived ?? 0;
+      },
+      get framesApplied() {
+        return app.model.framesApplied;
+      },
+      get framesDrawn() {
+        return app.renderer.framesDrawn;
+      },
+      get drawMs() {
+        return app.renderer.drawMs;
+      },
+      get connection() {
+        return app.stream?.state.kind ?? "idle";
+      },
+      dropConnection(): void {
+        app.stream?.drop();
+      },
+    });
+  }
+}
+
+declare global {
+  interface Window {
+    __ev3slam?: object;
+    __ev3slamBench?: object;
+  }
+}
+
 watchHealth(byTestId("health"));
+if (new URLSearchParams(window.location.search).has("bench")) {
+  void import("./bench").then(({ runBench }) => runBench());
+} else {
+  const dashboard = new Dashboard();
+  window.__ev3slam = dashboard.debugHook();
+  void dashboard.init();
+}

@@ -7,6 +7,8 @@
 - ``page`` (per test): a fresh browser context whose relative URLs go to the live server; it
   records console errors and uncaught page errors in ``page_errors``.
 - ``screenshot``: saves PNGs under ``test-output/e2e/`` at the repository root.
+- ``dashboard`` (per test): the page opened at ``/`` with the world gallery loaded, wrapped
+  in :class:`Dashboard` (settings, the debug hook ``window.__ev3slam``, canvas pixel counts).
 """
 
 from __future__ import annotations
@@ -166,3 +168,78 @@ def screenshot(page: Page, request: pytest.FixtureRequest) -> Callable[[str], Pa
         return path
 
     return take
+
+
+# ------------------------------------------------------------------ the dashboard's hooks
+
+
+class Dashboard:
+    """The dashboard page as the tests drive it: its stable test ids and its debug hook.
+
+    ``window.__ev3slam`` (frontend/src/main.ts) is read-only apart from ``dropConnection()``.
+    """
+
+    def __init__(self, page: Page) -> None:
+        self.page = page
+
+    def open(self) -> Dashboard:
+        self.page.goto("/")
+        self.page.wait_for_function("() => window.__ev3slam !== undefined")
+        self.page.locator('[data-testid="world-gallery"] .world-card').first.wait_for()
+        return self
+
+    def hook(self, name: str) -> object:
+        return self.page.evaluate(f"() => window.__ev3slam.{name}")
+
+    def select_world(self, world_id: str) -> None:
+        self.page.locator(f'[data-testid="world-gallery"] [data-world="{world_id}"]').click()
+
+    def configure(
+        self,
+        policy: str = "wall-follow",
+        max_steps: int = 200,
+        speed: str = "0",
+        particles: int = 50,
+    ) -> None:
+        self.page.select_option("#policy", policy)
+        self.page.fill("#max-steps", str(max_steps))
+        self.page.fill("#particles", str(particles))
+        self.page.select_option("#speed", speed)
+
+    def wait_for(self, expression: str, timeout_ms: float = 15_000) -> None:
+        """Wait until a JavaScript expression over ``h`` (the debug hook) is true."""
+        self.page.wait_for_function(
+            f"() => {{ const h = window.__ev3slam; return Boolean({expression}); }}",
+            timeout=timeout_ms,
+        )
+
+    def canvas_pixels(self, kind: str = "dark") -> int:
+        """Map canvas pixels of one colour, outside the scale bar in the lower-left corner.
+
+        ``dark``: nearly black, the occupied cells (walls) of the map; ``world``: the slate
+        blue of the true world's walls.
+        """
+        return int(
+            self.page.evaluate(
+                """(kind) => {
+                const canvas = document.querySelector('[data-testid="map-canvas"]');
+                const ratio = canvas.width / canvas.clientWidth;
+                const data = canvas.getContext('2d').getImageData(0, 0, canvas.width, canvas.height).data;
+                const barRight = 260 * ratio, barTop = canvas.height - 60 * ratio;
+                let count = 0;
+                for (let i = 0; i < data.length; i += 4) {
+                  const p = i / 4, x = p % canvas.width, y = Math.floor(p / canvas.width);
+                  if (x < barRight && y > barTop) continue;
+                  const [r, g, b] = [data[i], data[i + 1], data[i + 2]];
+                  if (kind === 'dark' ? r < 50 && g < 50 && b < 50 : b > 120 && r < 80 && g < 100) count += 1;
+                }
+                return count;
+            }""",
+                kind,
+            )
+        )
+
+
+@pytest.fixture
+def dashboard(page: Page) -> Dashboard:
+    return Dashboard(page).open()

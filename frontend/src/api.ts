@@ -1,0 +1,215 @@
+/**
+ * The REST client: typed answers of the service's /api routes (docs/protocol.md), and every
+ * failure turned into an ApiError whose message says in words what went wrong.
+ */
+
+import type { Stats } from "./protocol";
+
+export interface World {
+  id: string;
+  name: string;
+  source: "bundled" | "uploaded" | string;
+  resolution_m: number;
+  origin: [number, number];
+  width_px: number;
+  height_px: number;
+  start: [number, number, number];
+  image_url: string;
+  created: number | null;
+}
+
+export type Policy = "wall-follow" | "teleop";
+export type SessionState = "created" | "running" | "paused" | "finished" | "disconnected" | "failed";
+
+export interface SessionRequest {
+  world_id: string;
+  particles: number;
+  policy: Policy;
+  max_steps: number;
+  speed: number;
+  seed?: number;
+  autostart?: boolean;
+}
+
+export interface SessionInfo {
+  id: string;
+  world_id: string | null;
+  log_id: string | null;
+  state: SessionState;
+  steps: number;
+  settings: {
+    particles?: number;
+    policy?: Policy;
+    speed?: number;
+    max_steps?: number;
+    source?: "sim" | "log" | "ev3";
+    ev3_host?: string | null;
+    ev3_port?: number | null;
+  } & Record<string, unknown>;
+  stats: Stats;
+  error: string | null;
+  live: boolean;
+  snapshot_at: number | null;
+  websocket_url: string;
+  downloads: Record<string, string>;
+}
+
+export type ControlAction = "start" | "pause" | "step" | "stop" | "reset";
+
+/** A session that drives a real EV3 running ev3_agent (docs/ev3_protocol.md). */
+export interface Ev3SessionRequest {
+  source: "ev3";
+  host: string;
+  port: number;
+  token: string;
+  policy: Policy;
+  particles: number;
+  max_steps: number;
+}
+
+/** GET /api/sessions/{id}/robot: what the brick reports (EV3 sessions only). */
+export interface RobotStatus {
+  connected: boolean;
+  host: string;
+  port: number;
+  battery_v: number | null;
+  devices: Record<string, unknown>;
+  hardware: string | null;
+  last_error: string | null;
+  last_stop_reason: string | null;
+  reconnect_count: number;
+  bump_count: number;
+}
+
+/** A request that failed: `status` is the HTTP status (0: no answer at all). */
+export class ApiError extends Error {
+  override name = "ApiError";
+  constructor(
+    message: string,
+    readonly status: number,
+  ) {
+    super(message);
+  }
+}
+
+/** The words for an HTTP failure: the server's `detail` when it gave one. */
+export function describeFailure(status: number, body: unknown, what: string): string {
+  if (typeof body === "object" && body !== null) {
+    const detail = (body as { detail?: unknown }).detail;
+    if (typeof detail === "string" && detail !== "") return detail;
+    if (Array.isArray(detail)) {
+      return detail
+        .map((item: unknown) =>
+          typeof item === "object" && item !== null && "msg" in item ? String((item as { msg: unknown }).msg) : String(item),
+        )
+        .join("; ");
+    }
+  }
+  const reasons: Record<number, string> = {
+    404: "not found",
+    409: "not possible in the session's current state",
+    413: "the file is too large",
+    415: "the file is not an image the server reads (PNG, PGM or JPG)",
+    422: "the server could not use what was sent",
+    429: "too many sessions are running; pause or stop one first",
+    500: "the server failed; see its log",
+    502: "the server is not reachable (bad gateway)",
+    503: "the server is not ready",
+  };
+  return `${what} failed: ${reasons[status] ?? `HTTP ${status}`}`;
+}
+
+export class Api {
+  constructor(private readonly fetchFn: typeof fetch = globalThis.fetch.bind(globalThis)) {}
+
+  private async request<T>(what: string, path: string, init?: RequestInit): Promise<T> {
+    let response: Response;
+    try {
+      response = await this.fetchFn(path, { ...init, headers: { Accept: "application/json", ...init?.headers } });
+    } catch (error) {
+      const reason = error instanceof Error && error.message !== "" ? ` (${error.message})` : "";
+      throw new ApiError(`${what} failed: the server did not answer${reason}`, 0);
+    }
+    let body: unknown = null;
+    if (response.status !== 204) {
+      try {
+        body = await response.json();
+      } catch {
+        body = null;
+      }
+    }
+    if (!response.ok) {
+      throw new ApiError(describeFailure(response.status, body, what), response.status);
+    }
+    return body as T;
+  }
+
+  listWorlds(): Promise<World[]> {
+    return this.request("Loading the worlds", "/api/worlds");
+  }
+
+  getWorld(id: string): Promise<World> {
+    return this.request("Loading the world", `/api/worlds/${encodeURIComponent(id)}`);
+  }
+
+  /** Upload an image (and the optional start pose / resolution); answers the new world's id. */
+  uploadWorld(upload: {
+    image: Blob;
+    filename: string;
+    resolution?: number;
+    start?: [number, number, number] | null;
+    name?: string;
+  }): Promise<{ id: string }> {
+    const form = new FormData();
+    form.append("image", upload.image, upload.filename);
+    if (upload.resolution !== undefined) form.append("resolution", String(upload.resolution));
+    if (upload.name !== undefined && upload.name !== "") form.append("name", upload.name);
+    if (upload.start) {
+      form.append("start_x", String(upload.start[0]));
+      form.append("start_y", String(upload.start[1]));
+      form.append("start_theta", String(upload.start[2]));
+    }
+    return this.request("Uploading the world", "/api/worlds", { method: "POST", body: form });
+  }
+
+  createSession(body: SessionRequest | Ev3SessionRequest): Promise<{ id: string }> {
+    return this.request("Creating the session", "/api/sessions", {
+      method: "POST",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify(body),
+    });
+  }
+
+  getSession(id: string): Promise<SessionInfo> {
+    return this.request("Loading the session", `/api/sessions/${encodeURIComponent(id)}`);
+  }
+
+  robotStatus(id: string): Promise<RobotStatus> {
+    return this.request("Asking the EV3", `/api/sessions/${encodeURIComponent(id)}/robot`);
+  }
+
+  control(id: string, action: ControlAction): Promise<SessionInfo> {
+    return this.post(id, { action }, `${action[0]?.toUpperCase()}${action.slice(1)}`);
+  }
+
+  setSpeed(id: string, speed: number): Promise<SessionInfo> {
+    return this.post(id, { action: "speed", speed }, "Changing the speed");
+  }
+
+  teleop(id: string, command: string): Promise<SessionInfo> {
+    return this.post(id, { action: "teleop", command }, "Driving");
+  }
+
+  private post(id: string, body: object, what: string): Promise<SessionInfo> {
+    return this.request(what, `/api/sessions/${encodeURIComponent(id)}/control`, {
+      method: "POST",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify(body),
+    });
+  }
+}
+
+/** Where a session's file downloads from. */
+export function downloadUrl(sessionId: string, file: string): string {
+  return `/api/sessions/${encodeURIComponent(sessionId)}/${file}`;
+}

@@ -1,0 +1,65 @@
+/** The stats panel: the session's figures in words and units, and the progress bar. */
+
+import type { Stats } from "./protocol";
+
+export interface StatsText {
+  steps: string;
+  rate: string;
+  ess: string;
+  error: string;
+  coverage: string;
+  area: string;
+  time: string;
+  bumps: string;
+  /** 0…1 towards the step limit. */
+  progress: number;
+}
+
+const DASH = "–";
+
+function finite(value: number | null | undefined): value is number {
+  return typeof value === "number" && Number.isFinite(value);
+}
+
+export function formatStats(stats: Stats, maxSteps: number | null, step: number | null): StatsText {
+  const steps = finite(stats.steps) ? stats.steps : step !== null ? step + 1 : null;
+  const particles = finite(stats.particles) ? stats.particles : null;
+  const error = stats.position_error_m;
+  return {
+    steps: steps === null ? DASH : maxSteps ? `${steps} / ${maxSteps}` : String(steps),
+    rate: finite(stats.scans_per_s) ? stats.scans_per_s.toFixed(stats.scans_per_s < 10 ? 1 : 0) : DASH,
+    ess: finite(stats.effective_sample_size)
+      ? `${stats.effective_sample_size.toFixed(0)}${particles ? ` of ${particles}` : ""}`
+      : DASH,
+    error: finite(error) ? (error < 1 ? `${(error * 100).toFixed(1)} cm` : `${error.toFixed(2)} m`) : DASH,
+    coverage: finite(stats.coverage) ? `${(stats.coverage * 100).toFixed(0)} %` : DASH,
+    area: finite(stats.known_area_m2) ? `${stats.known_area_m2.toFixed(2)} m²` : DASH,
+    time: finite(stats.robot_time_s) ? formatDuration(stats.robot_time_s) : DASH,
+    bumps: finite(stats.bumps) ? String(stats.bumps) : DASH,
+    progress: steps !== null && maxSteps ? Math.min(1, steps / maxSteps) : 0,
+  };
+}
+
+export function formatDuration(seconds: number): string {
+  if (seconds < 60) return `${seconds.toFixed(1)} s`;
+  const minutes = Math.floor(seconds / 60);
+  const rest = Math.round(seconds - 60 * minutes);
+  return `${minutes} min ${String(rest).padStart(2, "0")} s`;
+}
+
+export function showStats(root: Document, text: StatsText): void {
+  const set = (id: string, value: string): void => {
+    const element = root.getElementById(id);
+    if (element !== null && element.textContent !== value) element.textContent = value;
+  };
+  set("stat-steps", text.steps);
+  set("stat-rate", text.rate);
+  set("stat-ess", text.ess);
+  set("stat-error", text.error);
+  set("stat-coverage", text.coverage);
+  set("stat-area", text.area);
+  set("stat-time", text.time);
+  set("stat-bumps", text.bumps);
+  const bar = root.getElementById("progress-bar");
+  if (bar !== null) bar.style.width = `${(text.progress * 100).toFixed(1)}%`;
+}
