@@ -5,6 +5,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -15,7 +16,7 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def test_serve_answers_health_on_loopback(tmp_path: Path) -> None:
+def test_serve_answers_health_on_loopback_and_applies_its_limits(tmp_path: Path) -> None:
     port = free_port()
     data_dir = tmp_path / "data"
     process = subprocess.Popen(
@@ -28,6 +29,8 @@ def test_serve_answers_health_on_loopback(tmp_path: Path) -> None:
             str(port),
             "--data-dir",
             str(data_dir),
+            "--max-particles",
+            "10",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -48,6 +51,18 @@ def test_serve_answers_health_on_loopback(tmp_path: Path) -> None:
                 time.sleep(0.1)
         assert body is not None and body["status"] == "ok"
         assert data_dir.is_dir()
+        request = urllib.request.Request(
+            f"http://127.0.0.1:{port}/api/sessions",
+            data=json.dumps({"world_id": "arena", "particles": 50}).encode(),
+            headers={"Content-Type": "application/json"},
+        )
+        try:
+            urllib.request.urlopen(request, timeout=10)
+        except urllib.error.HTTPError as error:
+            assert error.code == 422
+            assert "10" in json.load(error)["detail"]
+        else:
+            raise AssertionError("a session over --max-particles was accepted")
     finally:
         process.terminate()
         process.wait(timeout=10)
