@@ -54,6 +54,7 @@ class Changes:
     latest: Latest | None
     trajectory_from: int
     trajectory: np.ndarray  # float64 (K, 4) t, x, y, theta
+    truth_trajectory: np.ndarray  # float64 (K, 2) true x, y in the map frame, rows as trajectory's
     tiles: list[ChangedTile]
     tile_size: int
     resolution_m: float
@@ -76,6 +77,7 @@ class LiveView:
         self._tiles: dict[tuple[int, int], tuple[int, ChangedTile]] = {}
         self._known_cells: dict[tuple[int, int], int] = {}
         self._trajectory: list[tuple[float, float, float, float]] = []
+        self._truth_trajectory: list[tuple[float, float]] = []  # NaN where the truth is unknown
         self._latest: Latest | None = None
         self._state = "created"
         self._stats: dict[str, Any] = {}
@@ -104,6 +106,8 @@ class LiveView:
                 self._known_cells[key] = int(np.count_nonzero(tile.cells != UNKNOWN_CELL))
             pose = estimate.best_pose
             self._trajectory.append((estimate.t, pose.x, pose.y, pose.theta))
+            truth_xy = (truth_map[0], truth_map[1]) if truth_map is not None else (np.nan, np.nan)
+            self._truth_trajectory.append(truth_xy)
             self._latest = Latest(
                 step=estimate.step,
                 t=estimate.t,
@@ -148,6 +152,9 @@ class LiveView:
             rows_from = 0 if full else cursor.trajectory_rows
             tiles = [tile for version, tile in self._tiles.values() if version > tile_from]
             trajectory = np.asarray(self._trajectory[rows_from:], dtype=np.float64).reshape(-1, 4)
+            truth_trajectory = np.asarray(
+                self._truth_trajectory[rows_from:], dtype=np.float64
+            ).reshape(-1, 2)
             changes = Changes(
                 full=full,
                 seq=self._seq,
@@ -157,6 +164,7 @@ class LiveView:
                 latest=self._latest,
                 trajectory_from=rows_from,
                 trajectory=trajectory,
+                truth_trajectory=truth_trajectory,
                 tiles=sorted(tiles, key=lambda t: (t.ty, t.tx)),
                 tile_size=self.tile_size,
                 resolution_m=self.resolution_m,

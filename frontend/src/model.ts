@@ -50,7 +50,7 @@ export class SessionModel {
   scan: Float32Array = new Float32Array(0);
   /** The estimated path (best pose per step, as the server sends it). */
   readonly trajectory = new Polyline();
-  /** The true path, collected from each frame's `truth` (frames carry only the latest). */
+  /** The true path in the simulator: the `truth_trajectory` section, or each frame's `truth`. */
   readonly truthPath = new Polyline();
   framesApplied = 0;
   /** Set by every change; the renderer clears it when it has drawn. */
@@ -105,7 +105,15 @@ export class SessionModel {
     this.step = meta.step;
     this.pose = meta.pose;
     this.meanPose = meta.mean_pose;
-    if (meta.truth !== null && meta.truth !== undefined) {
+    const truthTrajectory = sectionOf(frame, "truth_trajectory", Float64Array);
+    if (truthTrajectory !== null) {
+      // The server's true path, rows aligned with the trajectory's: complete after a reconnect.
+      this.truthPath.truncate(meta.trajectory_from);
+      const rows = truthTrajectory.data.length / 2;
+      for (let i = 0; i < rows; i += 1) {
+        this.truthPath.push(truthTrajectory.data[2 * i] as number, truthTrajectory.data[2 * i + 1] as number);
+      }
+    } else if (meta.truth !== null && meta.truth !== undefined) {
       const last = this.truthPath.length - 1;
       const moved =
         last < 0 ||

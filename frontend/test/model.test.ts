@@ -62,6 +62,30 @@ describe("SessionModel", () => {
     assert.equal(model.trajectory.length, 3);
   });
 
+  test("a snapshot's truth_trajectory restores the whole true path after a reconnect", () => {
+    const model = new SessionModel(surfaces);
+    const rows = trajectoryRows(0, 4);
+    const truth = new Float64Array([0, 0, 0.1, 0, 0.2, 0, 0.3, 0.05]);
+    const snapshot = decodeFrame(
+      encodeFrame("snapshot", meta({ trajectory_length: 4, truth: [0.3, 0.05, 0] }), {
+        trajectory: { data: rows, shape: [4, 4] },
+        truth_trajectory: { data: truth, shape: [4, 2] },
+      }),
+    );
+    assert.ok(model.apply(snapshot));
+    assert.equal(model.truthPath.length, 4);
+    assert.equal(model.truthPath.points[2 * 3 + 1], 0.05);
+    const update = decodeFrame(
+      encodeFrame("update", meta({ seq: 2, trajectory_from: 4, truth: [0.4, 0.05, 0] }), {
+        trajectory: { data: trajectoryRows(4, 1), shape: [1, 4] },
+        truth_trajectory: { data: new Float64Array([0.4, 0.05]), shape: [1, 2] },
+      }),
+    );
+    assert.ok(model.apply(update));
+    assert.equal(model.truthPath.length, 5);
+    assert.equal(model.truthPath.points[2 * 4], 0.4);
+  });
+
   test("an update of another epoch asks for a resynchronisation", () => {
     const model = new SessionModel(surfaces);
     model.apply(frameOf("snapshot", meta({}), trajectoryRows(0, 1)));

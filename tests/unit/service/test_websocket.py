@@ -145,6 +145,11 @@ def test_a_late_viewer_gets_everything_in_its_snapshot(client: TestClient) -> No
     assert snapshot.type == "snapshot" and snapshot.meta["state"] == "finished"
     assert len(snapshot.sections["trajectory"]) == 6
     assert len(snapshot.sections["tile_xy"]) >= len(engine_tiles(client, session_id))
+    # The true path comes whole too, row for row with the estimate, starting at the map origin.
+    truth = snapshot.sections["truth_trajectory"]
+    assert truth.shape == (6, 2) and np.isfinite(truth).all()
+    np.testing.assert_allclose(truth[0], [0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(truth[-1], snapshot.meta["truth"][:2])
 
 
 def test_teleop_over_the_socket_moves_the_robot(client: TestClient) -> None:
