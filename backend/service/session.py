@@ -93,6 +93,9 @@ class Source:
     link: RobotLink
     policy: Policy | None
     world: World | None = None
+    world_id: str | None = (
+        None  # the catalogue id of ``world``, for the dashboard to fetch its image
+    )
     meta: dict[str, Any] = field(default_factory=dict)  # for the log header
     kind: str = "sim"  # "sim" | "replay" | "ev3": a replay that runs out has finished
 
@@ -412,10 +415,11 @@ class Session:
             updated=self.updated,
         )
 
-    def world_placement(self, world_id: str | None) -> dict[str, Any] | None:
-        """Where the world image lies under the map, for the snapshot frame (simulator only)."""
-        world = self.source.world
-        if world is None or self.first_truth is None:
+    def world_placement(self) -> dict[str, Any] | None:
+        """Where the world image lies under the map, for the snapshot frame (simulator and
+        replays of simulator logs recorded in a world this server has)."""
+        world, world_id = self.source.world, self.source.world_id
+        if world is None or world_id is None or self.first_truth is None:
             return None
         return {
             "id": world_id,

@@ -199,7 +199,7 @@ class SessionManager:
             link = open_sim_link(world, sensor_kind=config.sensor, seed=config.seed)
             policy = make_policy(policy_name, link.sensor, link.robot)
             meta = {"source": "sim", "world": world_id, "policy": policy_name}
-            return Source(link=link, policy=policy, world=world, meta=meta)
+            return Source(link=link, policy=policy, world=world, world_id=world_id, meta=meta)
 
         return open_source
 
@@ -235,14 +235,25 @@ class SessionManager:
             raise ServiceError(404, f"the log {log_id!r} has no file (it was deleted)")
 
         def open_source() -> Source:
+            log = open_log(path)
+            world_id = self._recorded_world_id(log.header.meta)
             return Source(
-                link=ReplayLink(open_log(path)),
+                link=ReplayLink(log),
                 policy=None,
+                world=self.worlds.load(world_id) if world_id is not None else None,
+                world_id=world_id,
                 meta={"source": "replay", "log": log_id},
                 kind="replay",
             )
 
         return open_source
+
+    def _recorded_world_id(self, log_meta: dict[str, Any]) -> str | None:
+        """The world a simulator log was recorded in, if this server has it (drawn under the map)."""
+        world_id = log_meta.get("world")
+        if log_meta.get("source") != "sim" or not isinstance(world_id, str):
+            return None
+        return world_id if self.worlds.exists(world_id) else None
 
     def add_log(self, data: bytes, name: str) -> str:
         """Store an uploaded log under a new id after checking that it opens."""

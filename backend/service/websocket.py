@@ -65,7 +65,6 @@ async def _send_frames(
 ) -> None:
     min_interval_s = 1.0 / sessions.settings.max_frames_per_s
     cursor = Cursor()
-    world_id = session.config.world_id
     while True:
         changed.clear()
         if session.closed:
@@ -75,7 +74,7 @@ async def _send_frames(
             return
         changes = session.view.changes_since(cursor)
         if changes is not None:
-            frame = _encoded(session, cursor, changes, world_id)
+            frame = _encoded(session, cursor, changes)
             started = time.monotonic()
             async with send_lock:
                 await websocket.send_bytes(frame)
@@ -91,13 +90,13 @@ _FRAME_CACHE: weakref.WeakKeyDictionary[Session, OrderedDict[tuple[Cursor, Curso
 FRAME_CACHE_ENTRIES = 8
 
 
-def _encoded(session: Session, sent: Cursor, changes: Changes, world_id: str | None) -> bytes:
+def _encoded(session: Session, sent: Cursor, changes: Changes) -> bytes:
     """Viewers that keep up are at the same cursor and get the same frame: encode it once."""
     key = (sent if not changes.full else Cursor(), changes.cursor)
     cache = _FRAME_CACHE.setdefault(session, OrderedDict())
     frame = cache.get(key)
     if frame is None:
-        world = session.world_placement(world_id) if changes.full else None
+        world = session.world_placement() if changes.full else None
         frame = encode_changes(changes, session.id, world)
         cache[key] = frame
         while len(cache) > FRAME_CACHE_ENTRIES:

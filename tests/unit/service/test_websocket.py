@@ -239,3 +239,18 @@ def test_a_slow_viewer_gets_one_coalesced_frame_not_a_queue(tmp_path: Path) -> N
     assert last.meta["state"] == "paused"
     rows = sum(len(f.sections["trajectory"]) for f in frames)
     assert rows == session.steps  # nothing lost, nothing twice
+
+
+def test_a_replay_of_a_simulator_run_shows_its_world_under_the_map(client: TestClient) -> None:
+    recorded = create(client, world_id="labyrinth", max_steps=5)
+    client.post(f"/api/sessions/{recorded}/control", json={"action": "start"})
+    for _ in range(1000):
+        if client.get(f"/api/sessions/{recorded}").json()["state"] == "finished":
+            break
+    replay = create(client, world_id=None, log_id=recorded, max_steps=100)
+    with client.websocket_connect(f"/ws/sessions/{replay}") as ws:
+        snapshot = receive(ws)
+    world = snapshot.meta["world"]
+    assert world is not None and world["id"] == "labyrinth"
+    assert world["image_url"] == "/api/worlds/labyrinth/image"
+    assert client.get(world["image_url"]).status_code == 200
