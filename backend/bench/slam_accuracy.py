@@ -7,14 +7,20 @@
   with 30 and 100 particles side by side on the same recordings. ATE is the RMS
   position error of the final best trajectory after SE(2) alignment to the
   truth; map precision is the share of occupied cells within 5 cm of a true
-  wall (the map placed at the true start pose, moved by the same alignment).
+  wall (the map placed at the true start pose, moved by the same alignment);
+  coverage is the share of the free cells reachable from the start in the true
+  world that the map marks free (300 scans do not visit every room, so it is
+  below 1 even for a perfect map). Peak memory is what Python and numpy
+  allocate during one run and its map export (tracemalloc, a separate run).
 * **Intel Research Lab** (CARMEN, 910 scans of 180 beams): the FLASER poses of the
   corrected log are a reference from a well-tuned RBPF, not ground truth. We
   report ATE against it and the relative pose error between consecutive scans
   (Kümmerle et al. 2009), next to the raw odometry's, for the full 180 beams and
   for an EV3-like cut (every 10th beam, ranges clipped to 2.5 m).
 * **BreezySLAM exp1.dat** (682 beams, no ground truth; full mode only): scans per
-  second of the RBPF with 30 particles.
+  second of the RBPF with 30 particles, filtering a scan only after 0.5 m or
+  0.5 rad of travel (GMapping's linearUpdate / angularUpdate), and a picture of
+  its map.
 
 Scans per second count only ``engine.update`` (the map rebuild for export is
 separate), as medians over runs; machines are shared, so read them as ratios.
@@ -25,6 +31,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
+import tracemalloc
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -32,11 +39,13 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from backend.logs.datasets import BREEZY_EXP1, datasets_dir
+from backend.export.map_files import map_png_bytes, write_atomic
+from backend.logs.datasets import BREEZY_EXP1, REPO_ROOT, datasets_dir
 from backend.logs.datasets import INTEL_LOG as INTEL_LOG_NAME
 from backend.sim.world import BUNDLED_WORLDS_DIR, World
 from backend.slam.engine import SlamEngine, SlamSettings
 from backend.slam.geometry import SensorGeometry
+from backend.slam.grid_map import OccupancyGrid
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, compose, relative
 
@@ -44,6 +53,12 @@ INTEL_LOG = datasets_dir() / INTEL_LOG_NAME
 BREEZY_LOG = datasets_dir() / BREEZY_EXP1
 WORLDS_DIR = BUNDLED_WORLDS_DIR
 PRECISION_RADIUS_M = 0.05
+# GMapping's linearUpdate / angularUpdate (its defaults are 1.0 m and 0.5 rad): exp1's 10 Hz
+# scans, 6 cm apart, are filtered only every half metre or half radian, the rest placed by
+# odometry. (Intel's scans are already far apart: there it would only drop scans.)
+EXP1_LINEAR_UPDATE_M = 0.5
+EXP1_ANGULAR_UPDATE_RAD = 0.5
+EXP1_PICTURE = REPO_ROOT / "docs" / "images" / "exp1_map.png"
 
 
 # ------------------------------------------------------------------ metrics
@@ -109,6 +124,23 @@ def run_engine(
     )
 
 
+def peak_memory_bytes(
+    sensor: SensorGeometry, settings: SlamSettings, observations: Sequence[Observation]
+) -> float:
+    """Peak memory that Python and numpy allocate during a run and its map export (tracemalloc).
+
+    A separate, untimed run: tracing every allocation slows the filter down."""
+    tracemalloc.start()
+    try:
+        engine = SlamEngine(sensor, settings)
+        for observation in observations:
+            engine.update(observation)
+        engine.best_map()
+        return float(tracemalloc.get_traced_memory()[1])
+    finally:
+        tracemalloc.stop()
+
+
 def dead_reckoning(observations: Sequence[Observation]) -> RunResult:
     first = observations[0].odom
     rows = [(o.t, *relative(first, o.odom)) for o in observations]
@@ -143,28 +175,52 @@ def record_sim_run(
     return link.sensor, observations, world
 
 
+def map_to_world(
+    points_m: np.ndarray, start: Pose, alignment: tuple[np.ndarray, np.ndarray] | None
+) -> np.ndarray:
+    """Map-frame points ``(K, 2)`` placed at the true start pose, then moved by ``alignment``."""
+    c, s = math.cos(start.theta), math.sin(start.theta)
+    world_xy = np.column_stack(
+        [
+            start.x + c * points_m[:, 0] - s * points_m[:, 1],
+            start.y + s * points_m[:, 0] + c * points_m[:, 1],
+        ]
+    )
+    if alignment is not None:
+        rotation, shift = alignment
+        world_xy = world_xy @ rotation.T + shift
+    return world_xy
+
+
+def world_to_map(
+    world_xy: np.ndarray, start: Pose, alignment: tuple[np.ndarray, np.ndarray] | None
+) -> np.ndarray:
+    """The inverse of :func:`map_to_world`."""
+    if alignment is not None:
+        rotation, shift = alignment
+        world_xy = (world_xy - shift) @ rotation  # R^T (p - t), row-wise
+    c, s = math.cos(start.theta), math.sin(start.theta)
+    dx, dy = world_xy[:, 0] - start.x, world_xy[:, 1] - start.y
+    return np.column_stack([c * dx + s * dy, -s * dx + c * dy])
+
+
 def map_precision(
-    engine: SlamEngine,
+    grid: OccupancyGrid,
     world: World,
     start: Pose,
     alignment: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> float:
-    """Share of occupied map cells within PRECISION_RADIUS_M of a true wall.
+    """Share of occupied map cells whose centre lies within PRECISION_RADIUS_M of a true wall.
 
     The map is placed at the true start pose and then moved by ``alignment``
     (the SE(2) alignment of the trajectory used for the ATE), so that a map
     that is right but turned by an early heading error is judged by its shape.
+    Distances are from the cell centre to the nearest wall pixel's centre.
     """
-    grid = engine.best_map()
     points = grid.occupied_points_m()
     if len(points) == 0:
         return float("nan")
-    c, s = math.cos(start.theta), math.sin(start.theta)
-    wx = start.x + c * points[:, 0] - s * points[:, 1]
-    wy = start.y + s * points[:, 0] + c * points[:, 1]
-    if alignment is not None:
-        rotation, shift = alignment
-        wx, wy = (np.column_stack([wx, wy]) @ rotation.T + shift).T
+    wx, wy = map_to_world(points, start, alignment).T
     occupied = np.asarray(world.occupied).astype(bool)
     distance_m = ndimage.distance_transform_edt(np.logical_not(occupied)) * world.resolution_m
     rows, cols = world.cell_of(wx, wy)
@@ -174,9 +230,42 @@ def map_precision(
     return float(near.mean())
 
 
+def map_coverage(
+    grid: OccupancyGrid,
+    world: World,
+    start: Pose,
+    alignment: tuple[np.ndarray, np.ndarray] | None = None,
+) -> float:
+    """Share of the world's free cells reachable from the start that the map marks free.
+
+    Reachable: the 4-connected free region of the true world around the start
+    cell. Each such cell's centre is taken into the map frame (the inverse of
+    the placement used for precision) and looked up there, so the rotation
+    leaves no aliasing holes.
+    """
+    free = np.logical_not(np.asarray(world.occupied).astype(bool))
+    labels, _ = ndimage.label(free)
+    row, col = world.cell_of(start.x, start.y)
+    reachable = labels == labels[int(row), int(col)]
+    rows, cols = np.nonzero(reachable)
+    wx, wy = world.center_of(rows, cols)
+    mx, my = world_to_map(np.column_stack([wx, wy]), start, alignment).T
+    classes = grid.classes()
+    res = grid.resolution_m
+    gc = np.floor((mx - grid.origin_xy_m[0]) / res).astype(np.int64)
+    gr = grid.shape[0] - 1 - np.floor((my - grid.origin_xy_m[1]) / res).astype(np.int64)
+    inside = (gr >= 0) & (gr < grid.shape[0]) & (gc >= 0) & (gc < grid.shape[1])
+    marked = np.zeros(rows.size, dtype=bool)
+    marked[inside] = classes[gr[inside], gc[inside]] == 0
+    return float(marked.mean())
+
+
 def sim_section(quick: bool) -> list[str]:
     worlds = ["labyrinth"] if quick else ["arena", "labyrinth", "loops", "office"]
     seeds = [1] if quick else [1, 2, 3]
+    # The filter's own random seed moves the result about as much as a change of settings
+    # does, so the full run filters every recording twice (seeds s and s + 10).
+    offsets = [0] if quick else [0, 10]
     steps = 150 if quick else 300
     table: dict[str, dict[str, list[float]]] = {name: {} for name, _ in VARIANTS}
     per_world: dict[str, dict[str, list[float]]] = {}
@@ -189,11 +278,20 @@ def sim_section(quick: bool) -> list[str]:
             if len(truth) != len(observations):
                 raise RuntimeError("simulated observations must carry the truth")
             start = Pose(*truth[0])
-            for name, overrides in VARIANTS:
+            runs: list[tuple[str, int | None, dict[str, object] | None]] = [
+                (name, filter_seed, overrides)
+                for name, overrides in VARIANTS
+                for filter_seed in ([None] if overrides is None else [seed + k for k in offsets])
+            ]
+            for name, filter_seed, overrides in runs:
                 if overrides is None:
                     result = dead_reckoning(observations)
                 else:
-                    settings = replace(SlamSettings.for_sensor(sensor), seed=seed, **overrides)  # type: ignore[arg-type]
+                    settings = replace(
+                        SlamSettings.for_sensor(sensor),
+                        seed=filter_seed,
+                        **overrides,  # type: ignore[arg-type]
+                    )
                     result = run_engine(sensor, settings, observations)
                 traj = result.trajectory
                 # The map frame is the first (true) pose: place the estimate in the world.
@@ -204,28 +302,39 @@ def sim_section(quick: bool) -> list[str]:
                 per_world.setdefault(world_name, {}).setdefault(name, []).append(ate)
                 if result.engine is not None:
                     alignment = align_se2(world_xy, truth[:, :2])
+                    grid = result.engine.best_map()
                     row.setdefault("precision", []).append(
-                        map_precision(result.engine, world, start, alignment)
+                        map_precision(grid, world, start, alignment)
+                    )
+                    row.setdefault("coverage", []).append(
+                        map_coverage(grid, world, start, alignment)
                     )
                     row.setdefault("sps", []).append(result.scans_per_second)
                     row.setdefault("mem", []).append(result.memory_per_particle_bytes)
+                    if "peak" not in row:  # once per variant: tracing slows the run down
+                        row["peak"] = [peak_memory_bytes(sensor, settings, observations)]
     lines = [
         f"### Simulated EV3 (36 IR beams, 0.7 m, 1 cm cells): {', '.join(worlds)}; "
-        f"{len(seeds)} seed(s), {steps} wall-following scans each",
+        f"{len(seeds)} seed(s), {steps} wall-following scans each, "
+        f"each filtered with {len(offsets)} filter seed(s)",
         "",
-        "| variant | ATE mean (cm) | ATE worst (cm) | map precision (mean) | scans/s (median) | map memory per particle (KiB) |",
-        "|---|---|---|---|---|---|",
+        "| variant | ATE mean (cm) | ATE worst (cm) | map precision (mean, worst) | "
+        "coverage (mean) | scans/s (median) | map memory per particle (KiB) | peak memory (MiB) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, _ in VARIANTS:
         row = table[name]
         ates = row["ate"]
         precision = row.get("precision")
-        sps = row.get("sps")
-        mem = row.get("mem")
+        precision_cell = (
+            "—" if not precision else f"{statistics.mean(precision):.3f}, {min(precision):.3f}"
+        )
         lines.append(
             f"| {name} | {100 * statistics.mean(ates):.1f} | {100 * max(ates):.1f} | "
-            f"{_fmt(precision, '{:.3f}', statistics.mean)} | {_fmt(sps, '{:.0f}', statistics.median)} | "
-            f"{_fmt(mem, '{:.1f}', lambda v: statistics.mean(v) / 1024)} |"
+            f"{precision_cell} | {_fmt(row.get('coverage'), '{:.3f}', statistics.mean)} | "
+            f"{_fmt(row.get('sps'), '{:.0f}', statistics.median)} | "
+            f"{_fmt(row.get('mem'), '{:.1f}', lambda v: statistics.mean(v) / 1024)} | "
+            f"{_fmt(row.get('peak'), '{:.1f}', lambda v: max(v) / 2**20)} |"
         )
     lines += [
         "",
@@ -296,7 +405,7 @@ def reference_in_map_frame(reference: np.ndarray) -> np.ndarray:
 def intel_section(quick: bool) -> list[str]:
     if not INTEL_LOG.exists():
         return ["### Intel Research Lab", "", f"(skipped: {INTEL_LOG} not found)"]
-    limit = 250 if quick else None
+    limit = 150 if quick else None
     sensor, observations, reference = intel_observations(limit)
     ref = reference_in_map_frame(reference)
     laser = SlamSettings.for_sensor(sensor)
@@ -359,14 +468,29 @@ def breezy_section() -> list[str]:
         return []
     log = open_log(BREEZY_LOG)
     observations = list(log.steps)
-    settings = replace(SlamSettings.for_sensor(log.header.sensor), particles=30)
+    settings = replace(
+        SlamSettings.for_sensor(log.header.sensor),
+        particles=30,
+        min_travel_m=EXP1_LINEAR_UPDATE_M,
+        min_turn_rad=EXP1_ANGULAR_UPDATE_RAD,
+    )
     result = run_engine(log.header.sensor, settings, observations)
+    assert result.engine is not None
+    grid = result.engine.best_map()
+    EXP1_PICTURE.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(EXP1_PICTURE, map_png_bytes(grid))
+    processed = result.engine.processed_count
     return [
         f"### BreezySLAM exp1.dat ({len(observations)} scans of {log.header.sensor.beam_count} beams)",
         "",
         f"RBPF, 30 particles: {result.scans_per_second:.0f} scans/s "
-        f"(map memory per particle {result.memory_per_particle_bytes / 1024:.1f} KiB). "
-        "No ground truth; see the map with `python -m backend slam` on the file.",
+        f"({processed} scans processed by the filter after {settings.min_travel_m:.2f} m or "
+        f"{settings.min_turn_rad:.2f} rad of travel, the others placed by odometry; "
+        f"map memory per particle {result.memory_per_particle_bytes / 1024:.1f} KiB). "
+        "No ground truth; the map (1 pixel = "
+        f"{grid.resolution_m * 100:.0f} cm, white free, black walls, grey unknown):",
+        "",
+        f"![BreezySLAM exp1.dat, RBPF with 30 particles]({EXP1_PICTURE.relative_to(REPO_ROOT)})",
     ]
 
 

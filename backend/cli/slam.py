@@ -53,6 +53,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-scans", type=int, default=None, help="process only the first N scans"
     )
+    parser.add_argument(
+        "--linear-update",
+        type=float,
+        default=None,
+        metavar="M",
+        help="filter and map a scan only after this much travel in metres, as GMapping's "
+        "linearUpdate (default 0: every scan; the other scans are placed by odometry)",
+    )
+    parser.add_argument(
+        "--angular-update",
+        type=float,
+        default=None,
+        metavar="RAD",
+        help="... or after this much turning in radians, as GMapping's angularUpdate",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
         overrides["particles"] = args.particles
     if args.resolution is not None:
         overrides["resolution_m"] = args.resolution
+    if args.linear_update is not None:
+        overrides["min_travel_m"] = args.linear_update
+    if args.angular_update is not None:
+        overrides["min_turn_rad"] = args.angular_update
     try:
         settings = SlamSettings.for_sensor(log.header.sensor, **overrides)
     except ValueError as error:
@@ -104,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         "sensor": log.header.sensor.kind,
         "beams": log.header.sensor.beam_count,
         "scans": scans,
+        "filtered_scans": engine.processed_count,  # the others placed by odometry (--linear-update)
         "particles": settings.particles,
         "mode": settings.mode,
         "seed": settings.seed,

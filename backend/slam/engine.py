@@ -8,8 +8,8 @@ textbook loop:
    (``motion_model``) for the odometry change since the last step, and for
    laser logs climb to the best local fit of the scan (``scan_matcher``);
 2. **weight**: multiply each weight by the likelihood of the scan in that
-   particle's map (``likelihood_field``: end points near obstacles, and for
-   the short IR range also no-return beams that would have crossed a wall);
+   particle's map (``likelihood_field``: end points near obstacles, and
+   optionally no-return beams that would have crossed a wall);
 3. **map**: add the scan's hits to each particle's map from its own pose
    (``occupancy_mapping`` into ``tile_map``'s copy-on-write tiles);
 4. **resample** when the effective sample size drops below a threshold
@@ -47,7 +47,7 @@ import numpy as np
 from backend.slam.geometry import SensorGeometry
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.likelihood_field import LikelihoodField
-from backend.slam.motion_model import OdometryMotionModel, decompose
+from backend.slam.motion_model import OdometryDelta, OdometryMotionModel, decompose
 from backend.slam.observation import Observation
 from backend.slam.occupancy_mapping import (
     InverseSensorModel,
@@ -55,16 +55,17 @@ from backend.slam.occupancy_mapping import (
     display_bytes,
     free_cells,
     integrate_hits,
+    redundant_beam_stride,
     returned_beams,
 )
-from backend.slam.pose import Pose, compose, relative
+from backend.slam.pose import Pose, compose, relative, wrap_angle
 from backend.slam.resampling import (
     effective_sample_size,
     normalise_log_weights,
     systematic_resample,
 )
 from backend.slam.scan_matcher import ScanMatcher
-from backend.slam.tile_map import TiledMaps
+from backend.slam.tile_map import TiledMaps, unpack_tile_keys
 from backend.slam.trajectory import AncestryTrajectories
 
 MODES = ("rbpf", "single")
@@ -87,23 +88,31 @@ class SlamSettings:
     mode: str = "rbpf"  # "rbpf": a map per particle; "single": one map, the seed's way
     resolution_m: float = 0.01  # 1 cm cells for EV3 mazes; 5 cm for laser logs (for_sensor)
     tile_size_cells: int = 32  # smaller tiles: cheaper copy-on-write, larger tables
-    # Odometry motion model (variance form, see motion_model); close to the true odometry noise
-    # (the simulated EV3 slips about 2 % and drifts 0.02 rad/m; 3 % beat 5 % there).
-    alpha_rot_from_rot: float = 0.03**2
-    alpha_rot_from_trans: float = 0.03**2
-    alpha_trans_from_trans: float = 0.03**2
-    alpha_trans_from_rot: float = 0.01**2
+    # Odometry motion model (variance form, see motion_model), close to the true odometry noise.
+    # Measured on recorded wall-following runs (odometry increments against the truth, robust
+    # spread): distance and turn angle are off by 2 %, heading by 0.047 rad per metre driven
+    # (split over rot1 and rot2: 0.033 each), a turn on the spot moves the robot by < 0.1 mm.
+    # Matching these beat 3 % everywhere: mean ATE 3.24 -> 2.89 cm (24 runs).
+    alpha_rot_from_rot: float = 0.02**2
+    alpha_rot_from_trans: float = 0.033**2
+    alpha_trans_from_trans: float = 0.02**2
+    alpha_trans_from_rot: float = 0.001**2
     # Likelihood field; sigma None means max(sensor noise, cell size). A gain below one tempers
-    # the weights (beams are not independent); 0.5 beat 1.0 and 0.3 on the synthetic room.
+    # the weights (beams are not independent, and a map of sparse 1 cm hits is a rough
+    # stand-in for the walls); on the simulated EV3, 0.2 beat 0.1, 0.15, 0.3, 0.5 and 0.8.
     sigma_m: float | None = None
     window_cells: int = 2
     z_rand: float = 0.05
     max_beams: int = 60
-    likelihood_gain: float = 0.5
+    likelihood_gain: float = 0.2
     field_min_hits: int = 1  # hits before a cell attracts end points in the weighting
-    # Penalise maps with a wall across a beam that saw nothing (likelihood_field); on the
-    # simulated EV3 it took mean ATE from 3.2 to 2.9 cm and map precision from 0.94 to 0.97.
-    no_return_evidence: bool = True
+    # Penalise maps with a wall across a beam that saw nothing (likelihood_field). At gain 0.5
+    # it took the simulated EV3's mean ATE from 3.2 to 2.9 cm; at gain 0.2 the difference is
+    # within the noise (2.61 against 2.73 cm over 24 runs, precision 0.965 both) and it costs a
+    # quarter of the time (172 against 232 scans/s at 100 particles), so it is off. Cheaper
+    # forms lost the gain: samples every 3 cells (3.4 cm), at most 6 silent beams (2.8 cm).
+    no_return_evidence: bool = False
+    no_return_step_cells: float = 1.5  # spacing of the samples along a silent beam
     # Inverse sensor model (occupancy_mapping.InverseSensorModel): the two-hit rule.
     log_odds_hit: float = 0.85
     log_odds_miss: float = -0.4
@@ -183,7 +192,9 @@ class SlamSettings:
             occupied_log_odds=(self.field_min_hits - 0.5) * self.log_odds_hit,
             max_beams=self.max_beams,
             gain=self.likelihood_gain,
-            no_return_step_m=1.5 * self.resolution_m if self.no_return_evidence else None,
+            no_return_step_m=(
+                self.no_return_step_cells * self.resolution_m if self.no_return_evidence else None
+            ),
         )
 
     def scan_matcher(self, sensor: SensorGeometry) -> ScanMatcher | None:
@@ -259,6 +270,12 @@ class SlamEngine:
         self._field = s.likelihood_field(sensor)
         self._mapper = s.inverse_sensor_model()
         self._matcher = s.scan_matcher(sensor)
+        reach = (
+            sensor.max_range_m
+            if s.free_range_m is None
+            else min(sensor.max_range_m, s.free_range_m)
+        )
+        self._free_stride = redundant_beam_stride(sensor, s.resolution_m, reach)
         self._rbpf = s.mode == "rbpf"
         self._hits = TiledMaps(
             n if self._rbpf else 1, s.resolution_m, s.tile_size_cells, 0.0, s.hits_max_log_odds
@@ -271,9 +288,10 @@ class SlamEngine:
         self._odom0: Pose | None = None
         self._last_odom = Pose(0.0, 0.0, 0.0)  # odometry (map-aligned) at the last processed step
         self._history = AncestryTrajectories()
-        self._scans: list[np.ndarray] = []
+        self._scans: list[np.ndarray] = []  # the processed scans, for the export's map rebuild
         self._calls: list[tuple[float, int, Pose]] = []  # (t, processed step, odometry since it)
-        self._sent: dict[tuple[int, int], tuple[Any, Any]] = {}
+        # What the live view was last sent: tile keys and the hits' and free layer's signatures.
+        self._sent = (np.zeros(0, dtype=np.int64),) * 3
         self._step = 0
 
     # ----------------------------------------------------------------- the loop
@@ -295,10 +313,7 @@ class SlamEngine:
             self._first_scan(ranges)
         else:
             delta = decompose(self._last_odom, local)
-            moved = abs(delta.trans) >= self.settings.min_travel_m or (
-                abs(delta.rot1 + delta.rot2) >= self.settings.min_turn_rad
-            )
-            if moved:
+            if self._moved_enough(delta):
                 resampled = self._filter_step(ranges, delta)
             else:
                 processed = False
@@ -310,6 +325,17 @@ class SlamEngine:
         estimate = self._estimate(observation.t, ranges, since, resampled, processed)
         self._step += 1
         return estimate
+
+    def _moved_enough(self, delta: OdometryDelta) -> bool:
+        """GMapping's rule: filter a scan after min_travel_m of travel or min_turn_rad of
+        turning since the last filtered one; a threshold of 0 is no threshold, both 0 is
+        every scan."""
+        travel, turn = self.settings.min_travel_m, self.settings.min_turn_rad
+        if travel <= 0.0 and turn <= 0.0:
+            return True
+        return (travel > 0.0 and abs(delta.trans) >= travel) or (
+            turn > 0.0 and abs(wrap_angle(delta.rot1 + delta.rot2)) >= turn
+        )
 
     def _first_scan(self, ranges: np.ndarray) -> None:
         """All particles start at the origin and share the map of the first scan."""
@@ -347,6 +373,7 @@ class SlamEngine:
             self.settings.resolution_m,
             self._mapper,
             evidence=(self._hits, int(self._map_ids[self._best])),
+            beam_stride=self._free_stride,
         )
         if self._rbpf:
             integrate_hits(
@@ -414,16 +441,28 @@ class SlamEngine:
 
         A tile's content is identified by (slot, version) in the hit tiles and in
         the free layer, so a switch of the best particle costs a comparison of
-        integers and sends exactly the tiles in which the two maps differ.
+        integer arrays and sends exactly the tiles in which the two maps differ.
         """
         best_map = int(self._map_ids[self._best])
-        hits = self._hits.tiles_of(best_map)
-        free = self._free.tiles_of(0)
-        current = {key: (hits.get(key), free.get(key)) for key in hits.keys() | free.keys()}
-        keys = [k for k, sig in current.items() if self._sent.get(k) != sig]
-        keys += [k for k in self._sent if k not in current]  # gone: now unknown
-        self._sent = current
-        return self._render_tiles(best_map, sorted(keys))
+        hit_keys, hit_sigs = self._hits.tile_signatures(best_map)
+        free_keys, free_sigs = self._free.tile_signatures(0)
+        keys = np.union1d(hit_keys, free_keys)
+        hits = np.full(keys.size, -1, dtype=np.int64)
+        hits[np.searchsorted(keys, hit_keys)] = hit_sigs
+        free = np.full(keys.size, -1, dtype=np.int64)
+        free[np.searchsorted(keys, free_keys)] = free_sigs
+        sent_keys, sent_hits, sent_free = self._sent
+        at = np.minimum(np.searchsorted(sent_keys, keys), max(sent_keys.size - 1, 0))
+        if sent_keys.size:
+            known = sent_keys[at] == keys
+            same = known & (sent_hits[at] == hits) & (sent_free[at] == free)
+        else:
+            same = np.zeros(keys.size, dtype=bool)
+        gone = np.setdiff1d(sent_keys, keys, assume_unique=True)  # now unknown
+        self._sent = (keys, hits, free)
+        changed = np.union1d(keys[~same], gone)
+        tx, ty = unpack_tile_keys(changed)
+        return self._render_tiles(best_map, list(zip(tx.tolist(), ty.tolist(), strict=True)))
 
     def _render_tiles(self, map_id: int, keys: list[tuple[int, int]]) -> list[ChangedTile]:
         """Display cells of tiles of the best map (hits + free layer), rows-down."""
@@ -456,6 +495,11 @@ class SlamEngine:
     def step_count(self) -> int:
         return self._step
 
+    @property
+    def processed_count(self) -> int:
+        """Scans the filter processed (the others were placed by odometry alone)."""
+        return len(self._scans)
+
     def best_trajectory(self) -> np.ndarray:
         """``(calls, 4)`` rows ``t, x, y, theta`` of the best particle's path, one per update call."""
         if not self._calls:
@@ -472,7 +516,8 @@ class SlamEngine:
 
         ``rebuild=True`` (exports) integrates every processed scan again along the
         best particle's final path: first all hits, then free space with the
-        blocking rule checked against those hits. ``rebuild=False`` returns the
+        blocking rule checked against those hits. Scans skipped by the update rule
+        (min_travel_m) stay out: placed by odometry alone they would blur the walls. ``rebuild=False`` returns the
         live map (the best particle's hits plus the shared free layer).
         """
         s = self.settings

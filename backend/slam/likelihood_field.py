@@ -107,16 +107,14 @@ class LikelihoodField:
         reach = sensor.max_range_m - self.no_return_margin_m
         if silent.size == 0 or step is None or reach <= 0:
             return np.zeros(poses.shape[0])
-        distances = np.arange(max(sensor.min_range_m, step), reach, step)
+        res = maps.resolution_m
+        distances = np.arange(max(sensor.min_range_m, step), reach, step) / res  # in cells
         angles = poses[:, 2:3] + np.asarray(sensor.beam_angles_rad)[silent][None, :]
         sx, sy = sensor_origins(poses, sensor)
-        # (N, S, D) sample points: every distance along every silent beam of every particle.
-        ix = np.floor(
-            (sx[:, None, None] + np.cos(angles)[..., None] * distances) / maps.resolution_m
-        )
-        iy = np.floor(
-            (sy[:, None, None] + np.sin(angles)[..., None] * distances) / maps.resolution_m
-        )
+        # (N, S, D) sample points, in cells: every distance along every silent beam of every
+        # particle.
+        ix = np.floor((sx / res)[:, None, None] + np.cos(angles)[..., None] * distances)
+        iy = np.floor((sy / res)[:, None, None] + np.sin(angles)[..., None] * distances)
         level = maps.lookup(
             np.asarray(map_ids)[:, None, None], ix.astype(np.int64), iy.astype(np.int64)
         )

@@ -55,8 +55,8 @@ def probability(log_odds_value: np.ndarray) -> np.ndarray:
 
 def display_bytes(log_odds_value: np.ndarray) -> np.ndarray:
     """uint8 cells for the live view: round(254 · p(occupied)), 255 where nothing was observed."""
-    value = np.asarray(log_odds_value)
-    out = np.rint(254.0 * probability(value)).astype(np.uint8)
+    value = np.asarray(log_odds_value, dtype=np.float32)  # float32: the live view, every step
+    out = np.rint(np.float32(254.0) / (np.float32(1.0) + np.exp(-value))).astype(np.uint8)
     out[value == 0.0] = UNKNOWN_BYTE
     return out
 
@@ -162,6 +162,23 @@ def _unique_cells(
     return key >> 42, ((key >> 21) & mask) - _CELL_BIAS, (key & mask) - _CELL_BIAS
 
 
+def redundant_beam_stride(sensor: SensorGeometry, resolution_m: float, reach_m: float) -> int:
+    """How many neighbouring beams one free-space ray can stand for.
+
+    Neighbouring rays of a dense laser (682 over 240°) are closer together than a
+    cell even at their full reach, so they clear the same cells; tracing every
+    k-th of them clears nearly the same space at 1/k of the cost. Short or
+    sparse scans (the EV3's 36 beams at 10°) keep every beam.
+    """
+    angles = np.sort(np.asarray(sensor.beam_angles_rad, dtype=np.float64))
+    if angles.size < 2 or reach_m <= 0:
+        return 1
+    spacing = float(np.median(np.diff(angles)))
+    if spacing <= 0:
+        return 1
+    return max(1, int(resolution_m / (reach_m * spacing)))
+
+
 def free_cells(
     pose: np.ndarray,
     ranges_m: np.ndarray,
@@ -170,6 +187,7 @@ def free_cells(
     model: InverseSensorModel,
     evidence: tuple[TiledMaps, int] | None = None,
     evidence_offset: TiledMaps | None = None,
+    beam_stride: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Cells that one scan from ``pose`` (3,) observes as free, each once.
 
@@ -178,6 +196,7 @@ def free_cells(
     With ``evidence = (maps, map_id)`` (plus, optionally, a free layer
     ``evidence_offset`` whose map 0 is added), beams whose path crosses a cell
     at or above ``blocking_log_odds`` before the last ``guard_cells`` clear nothing.
+    ``beam_stride = k`` traces only every k-th beam (see :func:`redundant_beam_stride`).
     """
     ranges = np.asarray(ranges_m, dtype=np.float64)
     hit = returned_beams(ranges, sensor)
@@ -186,6 +205,8 @@ def free_cells(
     if model.free_range_m is not None:
         length = np.minimum(length, model.free_range_m)
     use = length > 0
+    if beam_stride > 1:
+        use[np.arange(use.size) % beam_stride != 0] = False
     if not use.any():
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     poses = np.asarray(pose, dtype=np.float64).reshape(1, 3)

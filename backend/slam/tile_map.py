@@ -47,6 +47,22 @@ def sorted_unique(values: np.ndarray) -> np.ndarray:
     return ordered[keep]
 
 
+_TILE_BIAS = 1 << 23
+
+
+def pack_tile_keys(tx: np.ndarray, ty: np.ndarray) -> np.ndarray:
+    """One sortable int64 per tile coordinate pair (ascending in tx, then ty)."""
+    return ((np.asarray(tx, dtype=np.int64) + _TILE_BIAS) << 24) | (
+        np.asarray(ty, dtype=np.int64) + _TILE_BIAS
+    )
+
+
+def unpack_tile_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`pack_tile_keys`."""
+    keys = np.asarray(keys, dtype=np.int64)
+    return (keys >> 24) - _TILE_BIAS, (keys & ((1 << 24) - 1)) - _TILE_BIAS
+
+
 class TiledMaps:
     """``map_count`` log-odds maps over one pool of copy-on-write tiles.
 
@@ -263,6 +279,21 @@ class TiledMaps:
             (int(a), int(b)): (int(s), int(v))
             for a, b, s, v in zip(tx, ty, slots, versions, strict=True)
         }
+
+    def tile_signatures(self, map_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`tiles_of` as arrays, for the live view's change tracking at every step.
+
+        Returns ``keys``, the packed tile coordinates ``(tx + 2**23) << 24 | (ty + 2**23)``
+        in ascending order (so ascending ``(tx, ty)``), and ``signatures``,
+        ``slot << 32 | version``, equal for two maps exactly when the tile content is.
+        """
+        rows, cols = np.nonzero(self._index[map_id])
+        slots = self._index[map_id, rows, cols].astype(np.int64)
+        tx = cols.astype(np.int64) + int(self._origin_tile[0])
+        ty = rows.astype(np.int64) + int(self._origin_tile[1])
+        keys = pack_tile_keys(tx, ty)
+        order = np.argsort(keys)
+        return keys[order], ((slots << 32) | self._version[slots])[order]
 
     def tile(self, map_id: int, tx: int, ty: int) -> np.ndarray:
         """A read-only view of one tile (rows up), all zeros if unobserved."""

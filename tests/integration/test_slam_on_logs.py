@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from backend.bench import slam_accuracy as bench
+from backend.sim.world import load_world
 from backend.slam.engine import SlamSettings
+from backend.slam.grid_map import OccupancyGrid
 from backend.slam.pose import Pose, compose
 
 WORLD = bench.WORLDS_DIR / "labyrinth.yaml"
@@ -32,7 +34,9 @@ def test_rbpf_maps_the_labyrinth_better_than_dead_reckoning() -> None:
         dead_ates.append(bench.ate_m(dead_xy, truth[:, :2]))
         assert result.engine is not None
         alignment = bench.align_se2(xy, truth[:, :2])
-        assert bench.map_precision(result.engine, world, start, alignment) > 0.9
+        grid = result.engine.best_map()
+        assert bench.map_precision(grid, world, start, alignment) > 0.9
+        assert 0.05 < bench.map_coverage(grid, world, start, alignment) <= 1.0
     # Dead reckoning is sometimes lucky on one run; on average SLAM must be clearly better.
     assert max(slam_ates) < 0.06
     assert np.mean(slam_ates) < 0.6 * np.mean(dead_ates)
@@ -48,3 +52,34 @@ def test_rbpf_on_the_start_of_the_intel_log_beats_raw_odometry(intel_log: Path) 
     odom_ate = bench.ate_m(bench.dead_reckoning(observations).trajectory[:, 1:3], ref[:, :2])
     assert slam_ate < 0.3
     assert slam_ate < odom_ate / 3
+
+
+def test_map_placement_round_trips_and_a_true_map_scores_full_marks() -> None:
+    """The metrics themselves: a map drawn from the true world, in the SLAM map frame,
+    has precision 1 and covers the reachable free space it was drawn from."""
+    world = load_world(WORLD)
+    start = Pose(world.start.x, world.start.y, 0.0)  # axis-aligned: map cells are world cells
+    rotation = np.array([[0.0, -1.0], [1.0, 0.0]])
+    alignment = (rotation, np.array([0.3, -0.2]))
+    points = np.random.default_rng(0).uniform(-1, 1, (50, 2))
+    back = bench.world_to_map(bench.map_to_world(points, start, alignment), start, alignment)
+    np.testing.assert_allclose(back, points, atol=1e-12)
+    # The true world as a map, in the map frame of a robot that started at `start`.
+    res = world.resolution_m
+    log_odds = np.where(np.asarray(world.occupied), 5.0, -5.0).astype(np.float32)
+    origin = (world.origin[0] - start.x, world.origin[1] - start.y)
+    grid = OccupancyGrid(log_odds, origin, res, 1.2, -0.35)
+    assert bench.map_precision(grid, world, start) == 1.0
+    assert bench.map_coverage(grid, world, start) == 1.0
+    half = OccupancyGrid(
+        np.where(np.arange(log_odds.shape[1]) < log_odds.shape[1] // 2, log_odds, 0.0).astype(
+            np.float32
+        ),
+        origin,
+        res,
+        1.2,
+        -0.35,
+    )
+    assert 0.2 < bench.map_coverage(half, world, start) < 0.8
+    # Moved by 20 cm, most walls land in free space.
+    assert bench.map_precision(grid, world, start, (np.eye(2), np.array([0.2, 0.0]))) < 0.6

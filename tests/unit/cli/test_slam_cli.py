@@ -119,6 +119,22 @@ def test_single_mode_and_resolution(tmp_path: Path) -> None:
     assert yaml.safe_load((out / "map.yaml").read_text())["resolution"] == 0.02
 
 
+def test_update_thresholds_filter_fewer_scans_but_every_scan_gets_a_pose(tmp_path: Path) -> None:
+    log = tmp_path / "run.jsonl"
+    write_log(log, steps=12)  # 2 cm and 0.05 rad per step
+    out = tmp_path / "gmapping"
+    argv = [str(log), "--out", str(out), "--particles", "5"]
+    assert run_cli([*argv, "--linear-update", "0.05", "--angular-update", "1.0"]) == 0
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["scans"] == 12 and 2 <= stats["filtered_scans"] <= 5
+    with (out / "trajectory.csv").open() as stream:
+        assert len(list(csv.DictReader(stream))) == 12
+    assert run_cli([*argv, "--linear-update", "0.05"]) == 0  # no turn threshold: same
+    assert json.loads((out / "stats.json").read_text())["filtered_scans"] == stats["filtered_scans"]
+    assert run_cli(argv) == 0
+    assert json.loads((out / "stats.json").read_text())["filtered_scans"] == 12
+
+
 def test_malformed_line_gives_its_number_and_exit_code_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

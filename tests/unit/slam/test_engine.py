@@ -169,3 +169,17 @@ def test_wrong_beam_count_is_rejected(ir_sensor: SensorGeometry) -> None:
     engine = SlamEngine(ir_sensor, SlamSettings(particles=3))
     with pytest.raises(ValueError, match="36 beams"):
         engine.update(Observation(0.0, Pose(0.0, 0.0, 0.0), np.ones(5)))
+
+
+def test_a_travel_threshold_alone_skips_small_turns_too(ir_sensor: SensorGeometry) -> None:
+    """min_turn_rad = 0 is "no turn threshold", not "every turn is enough"."""
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=5, min_travel_m=0.1))
+    scan = np.full(36, 0.5)
+    engine.update(Observation(0.0, Pose(0.0, 0.0, 0.0), scan))
+    assert not engine.update(Observation(1.0, Pose(0.02, 0.0, 0.3), scan)).processed
+    assert engine.update(Observation(2.0, Pose(0.11, 0.0, 0.3), scan)).processed
+    assert engine.processed_count == 2 and engine.step_count == 3
+    turns = SlamEngine(ir_sensor, SlamSettings(particles=5, min_turn_rad=0.2))
+    turns.update(Observation(0.0, Pose(0.0, 0.0, 0.0), scan))
+    assert not turns.update(Observation(1.0, Pose(0.5, 0.0, 0.1), scan)).processed
+    assert turns.update(Observation(2.0, Pose(0.5, 0.0, -0.25), scan)).processed

@@ -15,6 +15,7 @@ from backend.slam.occupancy_mapping import (
     free_cells,
     integrate_hits,
     integrate_scan,
+    redundant_beam_stride,
     traverse_cells,
 )
 from backend.slam.tile_map import TiledMaps
@@ -143,3 +144,25 @@ def test_display_bytes_reserve_255_for_unknown() -> None:
     out = display_bytes(np.array([0.0, 10.0, -10.0, 0.85], dtype=np.float32))
     assert out.dtype == np.uint8
     assert out[0] == UNKNOWN_BYTE and out[1] == 254 and out[2] == 0 and 150 < out[3] < 200
+
+
+def test_dense_laser_beams_are_traced_with_a_stride_and_sparse_ones_all() -> None:
+    dense = SensorGeometry("urg", tuple(np.linspace(-2.09, 2.09, 682)), 4.0)
+    sparse = SensorGeometry("ir", tuple(np.radians(np.arange(0, 360, 10))), 0.7)
+    assert redundant_beam_stride(dense, 0.05, 4.0) == 2
+    assert redundant_beam_stride(dense, 0.05, 1.0) == 8
+    assert redundant_beam_stride(sparse, 0.01, 0.7) == 1
+
+
+def test_a_beam_stride_traces_only_every_kth_beam() -> None:
+    sensor = SensorGeometry("laser", (0.0, math.pi / 2, math.pi, -math.pi / 2), 1.0)
+    model = InverseSensorModel()
+    pose = np.array([0.05, 0.05, 0.0])
+    ranges = np.array([0.5, 0.5, 0.5, 0.5])
+    all_x, all_y = free_cells(pose, ranges, sensor, 0.1, model)
+    x, y = free_cells(pose, ranges, sensor, 0.1, model, beam_stride=2)
+    every = set(zip(all_x.tolist(), all_y.tolist(), strict=True))
+    strided = set(zip(x.tolist(), y.tolist(), strict=True))
+    # Beams 0 (+x) and 2 (-x) only: the row iy = 0, without the hit cells at ±0.5 m.
+    assert strided == {(ix, 0) for ix in range(-4, 5)}
+    assert strided < every

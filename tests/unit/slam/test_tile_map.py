@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from backend.slam.tile_map import TiledMaps
+from backend.slam.tile_map import TiledMaps, pack_tile_keys, unpack_tile_keys
 
 
 def write(maps: TiledMaps, map_id: int, ix: int, iy: int, value: float) -> None:
@@ -107,3 +107,28 @@ def test_rejects_bad_geometry() -> None:
         TiledMaps(1, 0.01, 12)
     with pytest.raises(ValueError):
         TiledMaps(0, 0.01, 8)
+
+
+def test_tile_signatures_agree_with_tiles_of() -> None:
+    maps = TiledMaps(2, 0.01, 8)
+    for ix, iy in [(-20, 3), (5, -9), (40, 40), (-1, -1)]:
+        write(maps, 0, ix, iy, 1.0)
+    maps.share(0)
+    write(maps, 1, 41, 41, 1.0)
+    for map_id in (0, 1):
+        keys, signatures = maps.tile_signatures(map_id)
+        tx, ty = unpack_tile_keys(keys)
+        listed = maps.tiles_of(map_id)
+        assert list(zip(tx.tolist(), ty.tolist(), strict=True)) == sorted(listed)
+        expected = [(slot << 32) | version for slot, version in (listed[k] for k in sorted(listed))]
+        assert signatures.tolist() == expected
+    assert maps.tile_signatures(0)[1].tolist() != maps.tile_signatures(1)[1].tolist()
+
+
+def test_tile_keys_round_trip_and_sort_like_tuples() -> None:
+    pairs = [(-3, 7), (-3, -8), (0, 0), (12, -1), (-100000, 99999)]
+    keys = pack_tile_keys(np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs]))
+    tx, ty = unpack_tile_keys(keys)
+    assert list(zip(tx.tolist(), ty.tolist(), strict=True)) == pairs
+    order = np.argsort(keys)
+    assert [pairs[i] for i in order] == sorted(pairs)
