@@ -21,7 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from backend.export.map_files import export_all, write_atomic
+from backend.export.map_files import export_all
+from backend.files import write_atomic
 from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
 from backend.slam.engine import MODES, SlamEngine, SlamSettings

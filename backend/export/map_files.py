@@ -30,9 +30,7 @@ lower-left pixel, as ROS map_server expects. Files:
 from __future__ import annotations
 
 import io
-import os
 import pickle
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +38,7 @@ import quads
 import yaml
 from PIL import Image
 
+from backend.files import write_atomic
 from backend.slam.grid_map import OccupancyGrid
 
 PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
@@ -144,21 +143,6 @@ def trajectory_csv_text(trajectory: np.ndarray) -> str:
     for t, x, y, theta in np.asarray(trajectory, dtype=np.float64).reshape(-1, 4).tolist():
         lines.append(f"{t!r},{x!r},{y!r},{theta!r}")
     return "\n".join(lines) + "\n"
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same directory and os.replace."""
-    path = Path(path)
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(descriptor, "wb") as stream:
-            stream.write(data)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def export_bytes(grid: OccupancyGrid, trajectory: np.ndarray | None = None) -> dict[str, bytes]:

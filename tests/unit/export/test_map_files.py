@@ -8,7 +8,6 @@ import pickle
 from pathlib import Path
 
 import numpy as np
-import pytest
 import quads
 import yaml
 from PIL import Image
@@ -21,7 +20,6 @@ from backend.export.map_files import (
     map_quadtree,
     map_yaml_text,
     trajectory_csv_text,
-    write_atomic,
 )
 from backend.slam.grid_map import OccupancyGrid
 
@@ -135,13 +133,3 @@ def test_export_all_writes_every_file_and_they_parse(tmp_path: Path) -> None:
         assert len(pickle.load(stream)) == 7
     assert (out / "trajectory.csv").read_text().startswith("t,x,y,theta\n")
     assert export_bytes(grid)["map.pgm"] == (out / "map.pgm").read_bytes()
-
-
-def test_write_atomic_replaces_and_cleans_up(tmp_path: Path) -> None:
-    target = tmp_path / "a.bin"
-    write_atomic(target, b"one")
-    write_atomic(target, b"two")
-    assert target.read_bytes() == b"two"
-    assert [p.name for p in tmp_path.iterdir()] == ["a.bin"]
-    with pytest.raises(FileNotFoundError):
-        write_atomic(tmp_path / "missing" / "b.bin", b"x")
