@@ -29,6 +29,7 @@ from backend.service.frames import decode_frame
 
 SESSIONS = 8
 VIEWERS_PER_SESSION = 3
+SHUTDOWN_LIMIT_S = 120.0  # a graceful stop that takes longer is cut short (and reported)
 WORLDS = ("labyrinth", "office", "loops", "arena")
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -105,9 +106,21 @@ def _measure(folder: Path, duration_s: float) -> dict[str, Any]:
         peak_rss_mb = _peak_rss_mb(server.pid)
         sessions = [_request(f"{base}/api/sessions/{i}") for i in ids]
     finally:
-        server.terminate()
-        server.wait(timeout=60)
-    return {"viewers": viewers, "cpu_s": cpu_s, "peak_rss_mb": peak_rss_mb, "sessions": sessions}
+        stopping = time.monotonic()
+        server.terminate()  # a graceful stop: every session pauses and writes its final snapshot
+        try:
+            server.wait(timeout=SHUTDOWN_LIMIT_S)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
+        shutdown_s = time.monotonic() - stopping
+    return {
+        "viewers": viewers,
+        "cpu_s": cpu_s,
+        "peak_rss_mb": peak_rss_mb,
+        "sessions": sessions,
+        "shutdown_s": shutdown_s,
+    }
 
 
 async def _watch(port: int, ids: list[str], duration_s: float) -> list[ViewerStats]:
@@ -190,6 +203,7 @@ def _report(result: dict[str, Any], duration_s: float) -> str:
         f"| scans per second per session at the end (median) | {statistics.median(scans):.1f} |",
         f"| server CPU (of one core) | {100 * result['cpu_s'] / duration_s:.0f} % |",
         f"| server peak memory (RSS) | {result['peak_rss_mb']:.0f} MB |",
+        f"| graceful shutdown (8 final snapshots) | {result['shutdown_s']:.1f} s |",
     ]
     return "\n".join(lines) + "\n"
 

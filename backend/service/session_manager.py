@@ -394,13 +394,19 @@ class SessionManager:
         shutil.rmtree(self.storage.session_dir(session_id), ignore_errors=True)
 
     async def shutdown(self) -> None:
-        """Pause every running session (each writes its final snapshot) and close them all."""
-        for session in list(self._live.values()):
+        """Pause every running session (each writes its final snapshot) and close them all.
+
+        All at once: one by one, the sessions still running would slow down every pause.
+        """
+
+        async def stop(session: Session) -> None:
             with contextlib.suppress(Exception):
                 if session.running:
                     await session.pause()
                 await session.wait_stopped()
             with contextlib.suppress(Exception):
                 await asyncio.to_thread(session.close, "the server is stopping")
+
+        await asyncio.gather(*(stop(session) for session in list(self._live.values())))
         self._workers.shutdown(wait=True)
         self.storage.close()
