@@ -51,7 +51,6 @@ from backend.slam.pose import Pose, compose, relative
 
 INTEL_LOG = datasets_dir() / INTEL_LOG_NAME
 BREEZY_LOG = datasets_dir() / BREEZY_EXP1
-WORLDS_DIR = BUNDLED_WORLDS_DIR
 PRECISION_RADIUS_M = 0.05
 # GMapping's linearUpdate / angularUpdate (its defaults are 1.0 m and 0.5 rad): exp1's 10 Hz
 # scans, 6 cm apart, are filtered only every half metre or half radian, the rest placed by
@@ -272,7 +271,7 @@ def sim_section(quick: bool) -> list[str]:
     for world_name in worlds:
         for seed in seeds:
             sensor, observations, world = record_sim_run(
-                WORLDS_DIR / f"{world_name}.yaml", steps, seed
+                BUNDLED_WORLDS_DIR / f"{world_name}.yaml", steps, seed
             )
             truth = np.array([o.truth for o in observations if o.truth is not None])
             if len(truth) != len(observations):

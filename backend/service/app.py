@@ -19,7 +19,8 @@ from backend.service.routes_worlds import router as worlds_router
 from backend.service.session_manager import SessionManager
 from backend.service.storage import Storage
 from backend.service.websocket import router as websocket_router
-from backend.service.worlds import BUNDLED_DIR, WorldCatalogue
+from backend.service.worlds import WorldCatalogue
+from backend.sim.world import BUNDLED_WORLDS_DIR
 
 MULTIPART_SLACK_BYTES = 64 * 1024  # form field names, boundaries and small fields
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
@@ -33,7 +34,7 @@ def create_app(
     data_dir: Path,
     frontend_dist: Path = FRONTEND_DIST,
     settings: ServiceSettings | None = None,
-    bundled_worlds: Path = BUNDLED_DIR,
+    bundled_worlds: Path = BUNDLED_WORLDS_DIR,
 ) -> FastAPI:
     """Build the app; ``data_dir`` holds the database, uploaded worlds, logs and saved maps."""
     settings = settings if settings is not None else ServiceSettings()

@@ -99,10 +99,6 @@ class Source:
     meta: dict[str, Any] = field(default_factory=dict)  # for the log header
     kind: str = "sim"  # "sim" | "replay" | "ev3": a replay that runs out has finished
 
-    @property
-    def is_sim(self) -> bool:
-        return self.world is not None
-
 
 SourceFactory = Callable[[], Source]
 

@@ -35,7 +35,6 @@ from backend.sim.world import (
 )
 from backend.slam.pose import Pose
 
-BUNDLED_DIR = BUNDLED_WORLDS_DIR
 _NAME_RE = re.compile(r"[^A-Za-z0-9 ._-]+")
 
 
@@ -66,7 +65,7 @@ class WorldInfo:
 class WorldCatalogue:
     """Bundled and uploaded worlds by id; loaded worlds are cached (they are immutable)."""
 
-    def __init__(self, storage: Storage, bundled_dir: Path = BUNDLED_DIR) -> None:
+    def __init__(self, storage: Storage, bundled_dir: Path = BUNDLED_WORLDS_DIR) -> None:
         self._storage = storage
         self._bundled = {p.stem: p for p in sorted(bundled_dir.glob("*.yaml"))}
         self._cache: dict[str, World] = {}

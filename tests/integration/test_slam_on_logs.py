@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 
 from backend.bench import slam_accuracy as bench
-from backend.sim.world import load_world
+from backend.sim.world import BUNDLED_WORLDS_DIR, load_world
 from backend.slam.engine import SlamSettings
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.pose import Pose, compose
 
-WORLD = bench.WORLDS_DIR / "labyrinth.yaml"
+WORLD = BUNDLED_WORLDS_DIR / "labyrinth.yaml"
 
 
 def test_rbpf_maps_the_labyrinth_better_than_dead_reckoning() -> None:

@@ -18,14 +18,13 @@ from backend.service.frames import (
     parse_client_message,
 )
 from backend.service.live_view import Cursor, LiveView
-from backend.service.worlds import BUNDLED_DIR
-from backend.sim.world import load_world
+from backend.sim.world import BUNDLED_WORLDS_DIR, load_world
 from backend.slam.engine import SlamEngine, SlamEstimate, SlamSettings
 
 
 def estimates(count: int, seed: int = 0) -> tuple[SlamEngine, list[SlamEstimate]]:
     """A short drive through the arena: forward and turning, so new tiles appear."""
-    link = open_sim_link(load_world(BUNDLED_DIR / "arena.yaml"), seed=seed)
+    link = open_sim_link(load_world(BUNDLED_WORLDS_DIR / "arena.yaml"), seed=seed)
     engine = SlamEngine(link.sensor, SlamSettings.for_sensor(link.sensor, particles=15, seed=seed))
     out = []
     for i in range(count):
