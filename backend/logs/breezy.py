@@ -23,9 +23,14 @@ What the reader makes of it, and why:
   in coreslam.c) and rotates scan points counter-clockwise by the robot heading, with
   the heading growing when the right wheel runs ahead. So beam 0 looks 120 degrees to
   the right, the index grows counter-clockwise, as in REP 103.
-* Ranges: the URG-04LX reports values below 20 mm as error codes (0 = no echo; 1, 2, 6,
-  7, 8, 10, 15 appear in exp1) and its no-detection distance is 4000 mm in
-  BreezySLAM's sensor model; ranges below 20 mm or at or beyond 4000 mm are NaN.
+* Ranges: the URG-04LX reports values below 20 mm as codes. 0 means no echo, and
+  BreezySLAM's ``scan_update`` (coreslam.c) clears free space to the no-detection
+  distance for it, as for readings at or beyond 4000 mm: both are NaN ("no return").
+  The other codes (1, 2, 6, 7, 8, 10, 15 appear in exp1: strong reflections,
+  disagreeing neighbours) are failed readings, often right at a wall, which BreezySLAM
+  skips; read as "no return" they would clear 4 m of free space through that wall. They
+  keep their value in metres, which is below the sensor's ``min_range_m`` (20 mm), and
+  so a reading the engine neither marks nor clears with (docs/formats.md).
 * Detection margin: BreezySLAM's MinesLaser skips 70 beams at each end (they see the
   rover itself and are nearly always 0). By default all 682 beams are returned as
   recorded (their NaNs would read as free space to 4 m); ``trim_margin=True`` keeps
@@ -51,7 +56,8 @@ TOKEN_COUNT = 707  # 24 leading fields, 682 ranges, one trailing field
 FIRST_RANGE_TOKEN = 24
 FIELD_OF_VIEW_DEG = 240.0
 DETECTION_MARGIN_BEAMS = 70
-MIN_VALID_RANGE_MM = 20.0  # URG-04LX: smaller values are error codes
+MIN_VALID_RANGE_MM = 20.0  # URG-04LX: smaller values are codes
+NO_ECHO_CODE = 0  # the one code that means "nothing in range"
 NO_DETECTION_RANGE_MM = 4000.0
 LASER_OFFSET_M = (0.145, 0.0)
 RANGE_NOISE_SD_M = 0.03  # URG-04LX: +-30 mm up to 1 m, 3 % beyond
@@ -130,8 +136,8 @@ def _steps(path: Path, beams: range) -> Iterator[Observation]:
             seen = True
             pose = odometry.update(left, right)
             kept_mm = ranges_mm[beams.start : beams.stop]
-            no_return = (kept_mm < MIN_VALID_RANGE_MM) | (kept_mm >= NO_DETECTION_RANGE_MM)
-            ranges_m = np.where(no_return, math.nan, kept_mm / 1000.0)
+            no_return = (kept_mm == NO_ECHO_CODE) | (kept_mm >= NO_DETECTION_RANGE_MM)
+            ranges_m = np.where(no_return, math.nan, kept_mm / 1000.0)  # codes stay < min
             yield Observation(
                 t=timestamp_us / MICROSECONDS_PER_SECOND, odom=pose, ranges_m=ranges_m
             )

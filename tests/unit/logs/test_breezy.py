@@ -13,6 +13,7 @@ import pytest
 from backend.logs.base import LogFormatError
 from backend.logs.breezy import BEAM_COUNT, read_breezy_log
 from backend.slam.observation import Observation
+from backend.slam.occupancy_mapping import InverseSensorModel, free_cells
 
 WHEEL_RADIUS_MM = 77.0  # mines.py: Rover = WheeledVehicle(77, 165), 2000 ticks per cycle
 HALF_AXLE_MM = 165.0
@@ -81,17 +82,45 @@ def test_time_is_converted_from_microseconds_to_seconds(tmp_path: Path) -> None:
     assert [scan.t for scan in read_all(path)] == [212.387282, 212.484734]
 
 
-def test_error_codes_and_no_detection_are_no_return(tmp_path: Path) -> None:
+def test_no_echo_and_no_detection_are_no_return_other_codes_are_failed_readings(
+    tmp_path: Path,
+) -> None:
     ranges = [1000.0] * BEAM_COUNT
     ranges[:6] = [0, 7, 19, 20, 3999, 4000]
     (scan,) = read_all(write(tmp_path, [line(0, 0, 0, ranges)]))
+    sensor = read_breezy_log(write(tmp_path, [line(0, 0, 0)], "header.dat")).header.sensor
     assert scan.ranges_m.shape == (BEAM_COUNT,)
     np.testing.assert_array_equal(
-        np.isnan(scan.ranges_m[:6]), [True, True, True, False, False, True]
+        np.isnan(scan.ranges_m[:6]), [True, False, False, False, False, True]
     )
+    # Codes 7 and 19 keep their value, below the sensor's minimum range: failed readings.
+    assert scan.ranges_m[1] == pytest.approx(0.007)
+    assert scan.ranges_m[2] == pytest.approx(0.019)
+    assert scan.ranges_m[1] < sensor.min_range_m and scan.ranges_m[2] < sensor.min_range_m
     assert scan.ranges_m[3] == pytest.approx(0.020)
     assert scan.ranges_m[4] == pytest.approx(3.999)
     assert scan.ranges_m[6] == pytest.approx(1.0)
+
+
+def test_a_failed_reading_clears_no_free_space_but_no_echo_clears_to_the_range(
+    tmp_path: Path,
+) -> None:
+    """The point of keeping the codes apart: a failed reading at a wall must not clear
+    four metres of free space through it."""
+    resolution_m = 0.05
+    for code, clears in ((7, False), (0, True)):
+        raw: list[float] = [1] * BEAM_COUNT  # code 1 (a failed reading) on every beam ...
+        raw[BEAM_COUNT // 2] = code  # ... and the code under test straight ahead
+        log = read_breezy_log(write(tmp_path, [line(0, 0, 0, raw)], f"code{code}.dat"))
+        (scan,) = log.steps
+        fx, fy = free_cells(
+            np.zeros(3), scan.ranges_m, log.header.sensor, resolution_m, InverseSensorModel()
+        )
+        if clears:
+            reach_m = np.hypot(fx + 0.5, fy + 0.5).max() * resolution_m
+            assert reach_m > 3.9  # to the 4 m no-detection range, from the laser's offset
+        else:
+            assert fx.size == 0
 
 
 def test_header_beams_run_counter_clockwise_over_240_degrees(tmp_path: Path) -> None:
@@ -170,5 +199,7 @@ def test_the_breezyslam_exp1_log(breezy_exp1: Path) -> None:
     assert 5.0 < steps_m.sum() < 100.0
     assert steps_m.max() < 0.5
     all_ranges = np.concatenate([scan.ranges_m for scan in scans])
-    assert np.nanmin(all_ranges) >= 0.020
+    codes_mm = np.round(all_ranges[all_ranges < 0.020] * 1000.0)
+    assert codes_mm.size > 0 and set(codes_mm.tolist()) <= set(range(1, 20))
+    assert np.nanmin(all_ranges[all_ranges >= 0.020]) >= 0.020
     assert np.nanmax(all_ranges) < 4.0
