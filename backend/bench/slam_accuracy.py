@@ -268,6 +268,7 @@ def sim_section(quick: bool) -> list[str]:
     steps = 150 if quick else 300
     table: dict[str, dict[str, list[float]]] = {name: {} for name, _ in VARIANTS}
     per_world: dict[str, dict[str, list[float]]] = {}
+    precision_per_world: dict[str, dict[str, list[float]]] = {}
     for world_name in worlds:
         for seed in seeds:
             sensor, observations, world = record_sim_run(
@@ -302,8 +303,10 @@ def sim_section(quick: bool) -> list[str]:
                 if result.engine is not None:
                     alignment = align_se2(world_xy, truth[:, :2])
                     grid = result.engine.best_map()
-                    row.setdefault("precision", []).append(
-                        map_precision(grid, world, start, alignment)
+                    near_walls = map_precision(grid, world, start, alignment)
+                    row.setdefault("precision", []).append(near_walls)
+                    precision_per_world.setdefault(world_name, {}).setdefault(name, []).append(
+                        near_walls
                     )
                     row.setdefault("coverage", []).append(
                         map_coverage(grid, world, start, alignment)
@@ -345,6 +348,44 @@ def sim_section(quick: bool) -> list[str]:
     for world_name, rows in per_world.items():
         cells = " | ".join(f"{100 * statistics.mean(rows[name]):.1f}" for name, _ in VARIANTS)
         lines.append(f"| {world_name} | {cells} |")
+    lines += ["", *target_lines(per_world, precision_per_world)]
+    return lines
+
+
+TARGET_VARIANT = "RBPF, 100 particles"
+TARGET_ATE_M = 0.03
+TARGET_ATE_SHARE_OF_DEAD_RECKONING = 0.25
+TARGET_PRECISION = 0.95
+
+
+def target_lines(
+    ate_per_world: dict[str, dict[str, list[float]]],
+    precision_per_world: dict[str, dict[str, list[float]]],
+) -> list[str]:
+    """The issue's targets per world, on the means: ATE at most 3 cm and at most a quarter
+    of dead reckoning's, map precision at least 0.95, for the RBPF with 100 particles."""
+    lines = [
+        f"Targets per world ({TARGET_VARIANT}, means over the runs): ATE at most "
+        f"{100 * TARGET_ATE_M:.0f} cm and at most a quarter of dead reckoning's; map precision "
+        f"at least {TARGET_PRECISION}.",
+        "",
+        "| world | ATE (cm) | allowed (cm) | ATE met | map precision | precision met |",
+        "|---|---:|---:|---|---:|---|",
+    ]
+    for world_name, rows in ate_per_world.items():
+        if TARGET_VARIANT not in rows:
+            continue
+        ate = statistics.mean(rows[TARGET_VARIANT])
+        allowed = min(
+            TARGET_ATE_M,
+            TARGET_ATE_SHARE_OF_DEAD_RECKONING * statistics.mean(rows["dead reckoning"]),
+        )
+        precision = statistics.mean(precision_per_world[world_name][TARGET_VARIANT])
+        lines.append(
+            f"| {world_name} | {100 * ate:.1f} | {100 * allowed:.1f} | "
+            f"{'yes' if ate <= allowed else 'no'} | {precision:.3f} | "
+            f"{'yes' if precision >= TARGET_PRECISION else 'no'} |"
+        )
     return lines
 
 
