@@ -399,7 +399,8 @@ class Session:
         """The session as storage and the API describe it."""
         return SessionRecord(
             id=self.id,
-            world_id=self.config.world_id,
+            # a replay of a simulator log reports the world it was recorded in, if known here
+            world_id=self.config.world_id or self.source.world_id,
             log_id=self.config.log_id,
             settings={**self.config.to_json(), "speed": self.speed},
             state=self.state,

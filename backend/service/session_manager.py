@@ -256,24 +256,25 @@ class SessionManager:
         return world_id if self.worlds.exists(world_id) else None
 
     def add_log(self, data: bytes, name: str) -> str:
-        """Store an uploaded log under a new id after checking that it opens."""
+        """Store an uploaded log under a new id after checking that every line of it reads."""
         log_id = new_id()
         path = self.storage.log_path(log_id)
         path.write_bytes(data)
         try:
-            log = open_log(path)
-            next(log.steps)
+            # Every line is read now, so that a broken line is refused with its number at the
+            # upload instead of failing the replay halfway through.
+            steps = sum(1 for _ in open_log(path).steps)
         except LogFormatError as error:
             path.unlink(missing_ok=True)
             raise ServiceError(
                 422, f"not a log this server can replay: {error.problem} (line {error.line_number})"
             ) from None
-        except StopIteration:
-            path.unlink(missing_ok=True)
-            raise ServiceError(422, "the log has a header but no steps") from None
         except (ValueError, OSError, EOFError) as error:  # e.g. binary junk, a broken gzip
             path.unlink(missing_ok=True)
             raise ServiceError(422, f"not a log this server can replay ({error})") from None
+        if steps == 0:
+            path.unlink(missing_ok=True)
+            raise ServiceError(422, "the log has a header but no steps")
         self.storage.add_log(LogRecord(log_id, name[:64], len(data), time.time()))
         return log_id
 

@@ -54,6 +54,15 @@ export interface SessionInfo {
   downloads: Record<string, string>;
 }
 
+/** A session that replays a log uploaded with `uploadLog` (or another session's recording). */
+export interface LogSessionRequest {
+  source: "log";
+  log_id: string;
+  particles: number;
+  max_steps: number;
+  speed: number;
+}
+
 export type ControlAction = "start" | "pause" | "step" | "stop" | "reset";
 
 /** A session that drives a real EV3 running ev3_agent (docs/ev3_protocol.md). */
@@ -172,7 +181,14 @@ export class Api {
     return this.request("Uploading the world", "/api/worlds", { method: "POST", body: form });
   }
 
-  createSession(body: SessionRequest | Ev3SessionRequest): Promise<{ id: string }> {
+  /** Upload a log to replay (our .jsonl, CARMEN .log/.clf, gzip or not, BreezySLAM .dat). */
+  uploadLog(log: Blob, filename: string): Promise<{ id: string }> {
+    const form = new FormData();
+    form.append("log", log, filename);
+    return this.request("Uploading the log", "/api/logs", { method: "POST", body: form });
+  }
+
+  createSession(body: SessionRequest | Ev3SessionRequest | LogSessionRequest): Promise<{ id: string }> {
     return this.request("Creating the session", "/api/sessions", {
       method: "POST",
       headers: { "Content-Type": "application/json" },

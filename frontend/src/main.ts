@@ -20,6 +20,7 @@ import { checkHealth, showHealth } from "./health";
 import { SessionModel } from "./model";
 import type { Frame } from "./protocol";
 import { Renderer } from "./renderer";
+import { LogReplay } from "./replay";
 import { formatStats, showStats } from "./stats";
 import { describeLink, type LinkState, SessionStream } from "./stream";
 import { browserSurfaces } from "./tile_cache";
@@ -68,6 +69,7 @@ class Dashboard {
   readonly renderer: Renderer;
   readonly worlds: WorldPicker;
   readonly ev3: Ev3Panel;
+  readonly replay: LogReplay;
   stream: SessionStream | null = null;
   session: SessionInfo | null = null;
   private settings: RunSettings | null = null;
@@ -119,6 +121,13 @@ class Dashboard {
       error: byTestId("error"),
     });
     this.worlds.onSelect = (world) => this.selectWorld(world);
+    this.replay = new LogReplay(this.api, {
+      form: byId("replay-form"),
+      file: byTestId("log-upload"),
+      submit: byTestId("log-replay"),
+      error: byTestId("log-error"),
+    });
+    this.replay.onReplay = (logId) => this.replayLog(logId);
 
     this.buttons.start.addEventListener("click", () => void this.run("start"));
     this.buttons.step.addEventListener("click", () => void this.run("step"));
@@ -228,11 +237,14 @@ class Dashboard {
     };
   }
 
-  private reusable(wanted: RunSettings): boolean {
+  /** Whether the shown session can go on (rather than a new one be made) for these settings. */
+  private reusable(wanted: RunSettings | null): boolean {
     const s = this.settings;
     if (this.session === null || s === null || !this.session.live) return false;
     const state = this.model.state === "connecting" ? this.session.state : this.model.state;
     if (s.source === "ev3") return ["created", "paused", "disconnected"].includes(state);
+    if (s.source === "log") return ["created", "paused"].includes(state); // a replay resumes
+    if (wanted === null) return false;
     if (!["created", "paused"].includes(state)) return false;
     return (
       s.world_id === wanted.world_id &&
@@ -245,24 +257,42 @@ class Dashboard {
   /** Start (or step) the session, creating one first when the settings call for a new one. */
   private async run(action: "start" | "step"): Promise<void> {
     const wanted = this.wanted();
-    if (wanted === null) {
+    if (wanted === null && !this.reusable(null)) {
       this.showSessionError("Pick a world first.");
       return;
     }
     await this.guard(async () => {
-      if (!this.reusable(wanted)) {
+      if (wanted !== null && !this.reusable(wanted)) {
         const { id } = await this.api.createSession(wanted);
         const info = await this.api.getSession(id);
         this.attach(info);
       }
       const id = this.session?.id;
       if (id === undefined) return;
-      if (this.settings?.source !== "ev3" && this.session?.settings.speed !== wanted.speed && action === "start") {
-        await this.api.setSpeed(id, wanted.speed);
+      const speed = Number(this.fields.speed.value) || 0;
+      if (this.settings?.source !== "ev3" && this.session?.settings.speed !== speed && action === "start") {
+        await this.api.setSpeed(id, speed);
       }
       this.session = await this.api.control(id, action);
       this.updateButtons();
     });
+  }
+
+  /** Replay an uploaded log as a new session with the Run panel's settings, and start it. */
+  private async replayLog(logId: string): Promise<void> {
+    const { id } = await this.api.createSession({
+      source: "log",
+      log_id: logId,
+      particles: Math.round(Number(this.fields.particles.value) || 100),
+      max_steps: Math.round(Number(this.fields.maxSteps.value) || 1000),
+      speed: Number(this.fields.speed.value) || 0,
+    });
+    const info = await this.api.getSession(id);
+    const world = info.world_id ? this.worlds.worlds.find((w) => w.id === info.world_id) : undefined;
+    if (world) this.worlds.select(world); // a simulator log: show its world under the map
+    this.attach(info);
+    this.session = await this.api.control(id, "start");
+    this.updateButtons();
   }
 
   /** Create a session that drives a real EV3 with the Run panel's policy, and show it. */

@@ -202,6 +202,7 @@ def test_replay_an_uploaded_log(client: TestClient) -> None:
     control(client, replay, "start")
     info = wait_for(client, replay, "finished")
     assert info["steps"] == 6 and info["settings"]["policy"] is None
+    assert info["world_id"] == "arena"  # a simulator log reports the world it was made in
     assert (
         client.get(f"/api/sessions/{replay}/map.pgm").content
         == client.get(f"/api/sessions/{recorded}/map.pgm").content
@@ -217,6 +218,19 @@ def test_bad_log_uploads(client: TestClient) -> None:
         reply = client.post("/api/logs", files={"log": ("x.log", junk, "text/plain")})
         assert reply.status_code == 422, junk[:20]
         assert isinstance(reply.json()["detail"], str)
+
+
+def test_a_log_broken_after_its_first_steps_is_refused_at_the_upload(client: TestClient) -> None:
+    recorded = create(client, max_steps=4)
+    control(client, recorded, "start")
+    wait_for(client, recorded, "finished")
+    lines = client.get(f"/api/sessions/{recorded}/log.jsonl").content.splitlines()
+    broken = b"\n".join([*lines[:3], b'{"type": "step", "t": "soon"}', *lines[3:]]) + b"\n"
+    logs_before = len(list((client.app.state.data_dir / "logs").glob("*")))  # type: ignore[attr-defined]
+    reply = client.post("/api/logs", files={"log": ("run.jsonl", broken, "application/jsonl")})
+    assert reply.status_code == 422
+    assert "line 4" in reply.json()["detail"]
+    assert len(list((client.app.state.data_dir / "logs").glob("*"))) == logs_before  # type: ignore[attr-defined]
 
 
 def test_restart_lists_sessions_and_marks_active_ones_failed(tmp_path: Path) -> None:
