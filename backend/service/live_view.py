@@ -4,10 +4,16 @@ A slow viewer must get the latest state, never an unbounded queue. So the
 session keeps one store: the map tiles with a version number each, the
 trajectory so far, and the latest estimate. A viewer remembers only a
 :class:`Cursor` (what it has been sent); each send coalesces everything newer.
+
+The trajectory is the best particle's path, which changes behind the robot when
+another particle becomes the best. Each row remembers the update that last wrote
+it; a viewer is sent every row from the first one written since its cursor
+(rows are rewritten as a tail, so those versions never decrease along the path).
 """
 
 from __future__ import annotations
 
+import bisect
 import threading
 from dataclasses import dataclass, field
 from typing import Any
@@ -77,6 +83,7 @@ class LiveView:
         self._tiles: dict[tuple[int, int], tuple[int, ChangedTile]] = {}
         self._known_cells: dict[tuple[int, int], int] = {}
         self._trajectory: list[tuple[float, float, float, float]] = []
+        self._row_seq: list[int] = []  # the seq of the update that last wrote each row
         self._truth_trajectory: list[tuple[float, float]] = []  # NaN where the truth is unknown
         self._latest: Latest | None = None
         self._state = "created"
@@ -105,7 +112,12 @@ class LiveView:
                 self._tiles[key] = (self._version, tile)
                 self._known_cells[key] = int(np.count_nonzero(tile.cells != UNKNOWN_CELL))
             pose = estimate.best_pose
-            self._trajectory.append((estimate.t, pose.x, pose.y, pose.theta))
+            first = estimate.path_from
+            if first > len(self._trajectory):
+                raise ValueError("the live view missed an update: its path has a gap")
+            del self._trajectory[first:], self._row_seq[first:]
+            self._trajectory.extend((t, x, y, theta) for t, x, y, theta in estimate.path.tolist())
+            self._row_seq.extend([self._seq + 1] * (len(self._trajectory) - first))
             truth_xy = (truth_map[0], truth_map[1]) if truth_map is not None else (np.nan, np.nan)
             self._truth_trajectory.append(truth_xy)
             self._latest = Latest(
@@ -149,7 +161,11 @@ class LiveView:
             if not full and cursor.seq == self._seq:
                 return None
             tile_from = 0 if full else cursor.tile_version
-            rows_from = 0 if full else cursor.trajectory_rows
+            rows_from = (
+                0
+                if full
+                else min(cursor.trajectory_rows, bisect.bisect_right(self._row_seq, cursor.seq))
+            )
             tiles = [tile for version, tile in self._tiles.values() if version > tile_from]
             trajectory = np.asarray(self._trajectory[rows_from:], dtype=np.float64).reshape(-1, 4)
             truth_trajectory = np.asarray(

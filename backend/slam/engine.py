@@ -38,6 +38,7 @@ Frames: the first observation's odometry pose is the map frame's origin
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -252,6 +253,11 @@ class SlamEstimate:
     changed_tiles: list[ChangedTile]  # tiles of the best map that differ from the last call's
     scan_points_m: np.ndarray  # (B, 2) beam end points from the best pose; NaN rows: no return
     best_index: int
+    # The best particle's path, one row (t, x, y, theta) per update call: rows path_from … of
+    # it, the last being this call's best pose. Earlier rows are as the last estimate gave them
+    # (a new best particle rewrites only where its path differs from the previous one's).
+    path_from: int
+    path: np.ndarray
     resampled: bool
     processed: bool  # False when the robot had not moved enough (min_travel_m / min_turn_rad)
     stats: dict[str, float] = field(default_factory=dict)  # map memory per particle, unique tiles
@@ -290,6 +296,8 @@ class SlamEngine:
         self._history = AncestryTrajectories()
         self._scans: list[np.ndarray] = []  # the processed scans, for the export's map rebuild
         self._calls: list[tuple[float, int, Pose]] = []  # (t, processed step, odometry since it)
+        self._call_steps: list[int] = []  # the processed step of each call, for bisecting
+        self._live_path: list[int] = []  # particle index per processed step of the path last sent
         # What the live view was last sent: tile keys and the hits' and free layer's signatures.
         self._sent = (np.zeros(0, dtype=np.int64),) * 3
         self._step = 0
@@ -322,6 +330,7 @@ class SlamEngine:
             self._scans.append(ranges)
         since = relative(self._last_odom, local)
         self._calls.append((float(observation.t), len(self._history) - 1, since))
+        self._call_steps.append(len(self._history) - 1)
         estimate = self._estimate(observation.t, ranges, since, resampled, processed)
         self._step += 1
         return estimate
@@ -417,6 +426,7 @@ class SlamEngine:
             np.where(returned, ranges, np.nan),
             np.asarray(self.sensor.beam_angles_rad),
         )
+        path_from, path = self._revised_path()
         return SlamEstimate(
             step=self._step,
             t=float(t),
@@ -428,6 +438,8 @@ class SlamEngine:
             changed_tiles=self._changed_tiles(),
             scan_points_m=np.column_stack([ex[0], ey[0]]),
             best_index=self._best,
+            path_from=path_from,
+            path=path,
             resampled=resampled,
             processed=processed,
             stats={
@@ -435,6 +447,18 @@ class SlamEngine:
                 "unique_tiles": float(self._hits.unique_tile_count()),
             },
         )
+
+    def _revised_path(self) -> tuple[int, np.ndarray]:
+        """(first call, rows t, x, y, theta) of the best path that differ from the last sent."""
+        first_step = self._history.revise(self._best, self._live_path)
+        first_call = min(bisect.bisect_left(self._call_steps, first_step), len(self._calls) - 1)
+        poses = self._history.poses_at(self._live_path, self._call_steps[first_call])
+        base = self._call_steps[first_call]
+        rows = []
+        for t, k, since in self._calls[first_call:]:
+            pose = compose(Pose(*poses[k - base]), since)
+            rows.append((t, pose.x, pose.y, pose.theta))
+        return first_call, np.array(rows, dtype=np.float64).reshape(-1, 4)
 
     def _changed_tiles(self) -> list[ChangedTile]:
         """Tiles of the best map whose content differs from what the last call sent.

@@ -79,7 +79,7 @@ def test_snapshot_then_updates_rebuild_the_engine_map() -> None:
     engine, steps = estimates(12)
     view = LiveView(engine.settings.tile_size_cells, engine.settings.resolution_m)
     rebuilt: dict[tuple[int, int], np.ndarray] = {}
-    trajectory: list[np.ndarray] = []
+    trajectory = np.zeros((0, 4))
     cursor = Cursor()
     frames = []
     for index, estimate in enumerate(steps):
@@ -91,8 +91,12 @@ def test_snapshot_then_updates_rebuild_the_engine_map() -> None:
         frame = decode_frame(encode_changes(changes, "s1", world={"id": "arena"}))
         frames.append(frame)
         cursor = changes.cursor
-        assert frame.meta["trajectory_from"] == sum(len(t) for t in trajectory)
-        trajectory.append(frame.sections["trajectory"])
+        # The client's rule: rows from trajectory_from replace what it had from there on.
+        assert frame.meta["trajectory_from"] <= len(trajectory)
+        trajectory = np.vstack(
+            [trajectory[: frame.meta["trajectory_from"]], frame.sections["trajectory"]]
+        )
+        assert frame.meta["trajectory_length"] == len(trajectory) == index + 1
         for (tx, ty), cells in zip(
             frame.sections["tile_xy"], frame.sections["tile_cells"], strict=True
         ):
@@ -110,9 +114,9 @@ def test_snapshot_then_updates_rebuild_the_engine_map() -> None:
     assert expected.keys() <= rebuilt.keys()
     for key, cells in rebuilt.items():
         np.testing.assert_array_equal(cells, expected.get(key, np.full_like(cells, 255)))
-    path = np.concatenate(trajectory)
-    assert len(path) == 12
-    np.testing.assert_allclose(path[-1, 1:], list(steps[-1].best_pose))
+    # The viewer holds the best particle's whole path, as the exports have it.
+    np.testing.assert_allclose(trajectory, engine.best_trajectory())
+    np.testing.assert_allclose(trajectory[-1, 1:], list(steps[-1].best_pose))
 
 
 def test_an_update_coalesces_only_what_changed() -> None:
@@ -128,12 +132,36 @@ def test_an_update_coalesces_only_what_changed() -> None:
     assert update is not None and not update.full
     changed = {(t.tx, t.ty) for t in steps[6].changed_tiles + steps[7].changed_tiles}
     assert {(t.tx, t.ty) for t in update.tiles} == changed
-    assert len(update.trajectory) == 2 and update.trajectory_from == 6
+    assert update.trajectory_from <= 6 and update.trajectory_from + len(update.trajectory) == 8
     # The newest version of a tile wins.
     latest = {(t.tx, t.ty): t.cells for t in steps[6].changed_tiles}
     latest.update({(t.tx, t.ty): t.cells for t in steps[7].changed_tiles})
     for tile in update.tiles:
         np.testing.assert_array_equal(tile.cells, latest[(tile.tx, tile.ty)])
+
+
+def test_a_viewer_is_sent_the_rows_a_new_best_particle_rewrote() -> None:
+    """Rows rewritten behind the robot reach a viewer that already had them, and a viewer
+    never receives rows it has and that did not change."""
+    engine, steps = estimates(30, seed=3)
+    view = LiveView(engine.settings.tile_size_cells, engine.settings.resolution_m)
+    view.apply(steps[0], None)
+    first = view.changes_since(Cursor())
+    assert first is not None
+    cursor, client = first.cursor, first.trajectory
+    resent_old_rows = 0
+    for k, estimate in enumerate(steps[1:], start=1):
+        view.apply(estimate, None)
+        changes = view.changes_since(cursor)
+        assert changes is not None
+        assert changes.trajectory_from == min(estimate.path_from, len(client))
+        resent_old_rows += len(client) - changes.trajectory_from
+        client = np.vstack([client[: changes.trajectory_from], changes.trajectory])
+        assert len(changes.truth_trajectory) == len(changes.trajectory)
+        cursor = changes.cursor
+        assert len(client) == k + 1
+    np.testing.assert_allclose(client, engine.best_trajectory())
+    assert resent_old_rows > 0  # the best particle did switch to another lineage
 
 
 def test_a_status_change_alone_is_an_update_and_a_reset_a_snapshot() -> None:

@@ -51,8 +51,10 @@ class Rebuilt:
             return
         if frame.type == "snapshot":
             self.tiles, self.trajectory = {}, np.zeros((0, 4))
-        assert frame.meta["trajectory_from"] == len(self.trajectory)
-        self.trajectory = np.concatenate([self.trajectory, frame.sections["trajectory"]])
+        assert frame.meta["trajectory_from"] <= len(self.trajectory)  # rows may be rewritten
+        self.trajectory = np.concatenate(
+            [self.trajectory[: frame.meta["trajectory_from"]], frame.sections["trajectory"]]
+        )
         for (tx, ty), cells in zip(
             frame.sections["tile_xy"], frame.sections["tile_cells"], strict=True
         ):
@@ -237,8 +239,11 @@ def test_a_slow_viewer_gets_one_coalesced_frame_not_a_queue(tmp_path: Path) -> N
     last = frames[-1]
     assert last.meta["trajectory_length"] == session.steps >= 30
     assert last.meta["state"] == "paused"
-    rows = sum(len(f.sections["trajectory"]) for f in frames)
-    assert rows == session.steps  # nothing lost, nothing twice
+    path = np.zeros((0, 4))
+    for frame in frames:
+        path = np.concatenate([path[: frame.meta["trajectory_from"]], frame.sections["trajectory"]])
+    # nothing lost: the viewer holds the best particle's whole path, as the exports have it
+    np.testing.assert_allclose(path, session.engine.best_trajectory())
 
 
 def test_a_replay_of_a_simulator_run_shows_its_world_under_the_map(client: TestClient) -> None:

@@ -92,6 +92,28 @@ def test_changed_tiles_keep_a_client_copy_equal_to_the_best_map(
     assert len(estimate.changed_tiles) < len(client)
 
 
+@pytest.mark.parametrize("min_travel_m", [0.0, 0.15])
+def test_the_live_path_rows_rebuild_the_best_particles_path_at_every_step(
+    room_run: list[Observation], ir_sensor: SensorGeometry, min_travel_m: float
+) -> None:
+    """A client that truncates at path_from and appends the rows holds, after every update,
+    exactly best_trajectory(); and a switch of the best particle rewrites only a tail."""
+    settings = SlamSettings(particles=8, resample_threshold=0.9, seed=2, min_travel_m=min_travel_m)
+    engine = SlamEngine(ir_sensor, settings)
+    client = np.zeros((0, 4))
+    rewritten = []
+    for k, o in enumerate(room_run[:70]):
+        estimate = engine.update(o)
+        assert 0 <= estimate.path_from <= k
+        assert estimate.path.shape == (k + 1 - estimate.path_from, 4)
+        client = np.vstack([client[: estimate.path_from], estimate.path])
+        np.testing.assert_allclose(client, engine.best_trajectory(), atol=1e-12)
+        np.testing.assert_allclose(client[-1, 1:], tuple(estimate.best_pose), atol=1e-12)
+        rewritten.append(k - estimate.path_from)
+    assert max(rewritten) > 0  # the best particle's path did change behind the robot
+    assert min(rewritten[20:]) == 0 and np.median(rewritten) < 35  # but mostly only the tail
+
+
 def test_estimate_fields(room_run: list[Observation], ir_sensor: SensorGeometry) -> None:
     engine = SlamEngine(ir_sensor, SlamSettings(particles=25, seed=0))
     for o in room_run[:20]:
