@@ -23,7 +23,7 @@ from scipy import ndimage
 
 from backend.sim.raycast import RayCaster
 from backend.sim.sensors import InfraredProximitySensor, RangeSensor
-from backend.sim.world import World
+from backend.sim.world import World, distance_to_squares_m
 from backend.slam.geometry import RobotGeometry
 from backend.slam.pose import Pose, wrap_angle
 
@@ -106,9 +106,7 @@ class _DiscCollider:
         # Lower-left corners of those wall squares, in world metres (padded index - 1).
         x_lo = world.origin[0] + (wall_cols + c0 - 1) * res
         y_lo = world.origin[1] + (self._rows - (wall_rows + r0)) * res
-        dx = np.maximum(np.maximum(x_lo - x_m, x_m - (x_lo + res)), 0.0)
-        dy = np.maximum(np.maximum(y_lo - y_m, y_m - (y_lo + res)), 0.0)
-        return bool(np.any(dx * dx + dy * dy < self._radius_m * self._radius_m))
+        return bool(np.any(distance_to_squares_m(x_m, y_m, x_lo, y_lo, res) < self._radius_m))
 
 
 class VirtualEV3:

@@ -122,9 +122,17 @@ class World:
             return search_m
         x_lo = self.origin[0] + cc[wall] * res
         y_lo = self.origin[1] + (self.rows - 1 - rr[wall]) * res
-        dx = np.maximum(np.maximum(x_lo - x_m, x_m - (x_lo + res)), 0.0)
-        dy = np.maximum(np.maximum(y_lo - y_m, y_m - (y_lo + res)), 0.0)
-        return float(min(np.hypot(dx, dy).min(), search_m))
+        return float(min(distance_to_squares_m(x_m, y_m, x_lo, y_lo, res).min(), search_m))
+
+
+def distance_to_squares_m(
+    x_m: float, y_m: float, x_lo: np.ndarray, y_lo: np.ndarray, size_m: float
+) -> np.ndarray:
+    """Distance from a point to each axis-aligned square with lower-left corner (x_lo, y_lo)
+    and side size_m (0 inside): the exact disc-against-wall-cell test of the simulator."""
+    dx = np.maximum(np.maximum(x_lo - x_m, x_m - (x_lo + size_m)), 0.0)
+    dy = np.maximum(np.maximum(y_lo - y_m, y_m - (y_lo + size_m)), 0.0)
+    return np.hypot(dx, dy)
 
 
 def world_from_image(
