@@ -106,11 +106,7 @@ class LiveView:
     ) -> None:
         """Take one engine update: new tile versions, one trajectory row, the latest estimate."""
         with self._lock:
-            for tile in estimate.changed_tiles:
-                self._version += 1
-                key = (tile.tx, tile.ty)
-                self._tiles[key] = (self._version, tile)
-                self._known_cells[key] = int(np.count_nonzero(tile.cells != UNKNOWN_CELL))
+            self._store_tiles(estimate.changed_tiles)
             pose = estimate.best_pose
             first = estimate.path_from
             if first > len(self._trajectory):
@@ -130,6 +126,21 @@ class LiveView:
                 scan_points_m=estimate.scan_points_m.astype(np.float32),
             )
             self._seq += 1
+
+    def apply_tiles(self, tiles: list[ChangedTile]) -> None:
+        """Take tiles that changed outside an update (the map redrawn when a run pauses)."""
+        if not tiles:
+            return
+        with self._lock:
+            self._store_tiles(tiles)
+            self._seq += 1
+
+    def _store_tiles(self, tiles: list[ChangedTile]) -> None:
+        for tile in tiles:
+            self._version += 1
+            key = (tile.tx, tile.ty)
+            self._tiles[key] = (self._version, tile)
+            self._known_cells[key] = int(np.count_nonzero(tile.cells != UNKNOWN_CELL))
 
     def set_status(self, state: str, stats: dict[str, Any]) -> None:
         with self._lock:

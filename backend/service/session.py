@@ -371,6 +371,8 @@ class Session:
                 self._storage.update_session(self.id, state=state, steps=0, stats=stats)
                 return time.time()
             rebuild = final is not None or self.state != "running"
+            if rebuild:  # the live map too: viewers then see what the files hold
+                self.view.apply_tiles(self.engine.settle_free_space())
             files = export_files(self.engine.best_map(rebuild=rebuild), with_quadtree=rebuild)
             folder = self._storage.session_map_dir(self.id)
             if not rebuild:  # no tree older than the other files

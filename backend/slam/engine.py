@@ -547,22 +547,43 @@ class SlamEngine:
         s = self.settings
         if rebuild and self._scans:
             hits = TiledMaps(1, s.resolution_m, s.tile_size_cells, 0.0, s.hits_max_log_odds)
-            free = TiledMaps(1, s.resolution_m, s.tile_size_cells, s.free_min_log_odds, 0.0)
             path = self._history.path(self._best)
             for pose, ranges in zip(path, self._scans, strict=True):
                 integrate_hits(
                     hits, np.array([0]), pose[None, :], ranges, self.sensor, self._mapper
                 )
-            for pose, ranges in zip(path, self._scans, strict=True):
-                fx, fy = free_cells(
-                    pose, ranges, self.sensor, s.resolution_m, self._mapper, evidence=(hits, 0)
-                )
-                free.add(np.array(0), fx, fy, self._mapper.log_odds_miss, cells_unique=True)
-            hit_map, hit_id = hits, 0
-        else:
-            free = self._free
-            hit_map, hit_id = self._hits, int(self._map_ids[self._best])
-        return self._dense(hit_map, hit_id, free)
+            return self._dense(hits, 0, self._free_layer_along(path, (hits, 0)))
+        return self._dense(self._hits, int(self._map_ids[self._best]), self._free)
+
+    def settle_free_space(self) -> list[ChangedTile]:
+        """Redraw the shared free layer along the best particle's final path, as the exports
+        do, and return the tiles of the live map that changed.
+
+        While the filter runs, free space is drawn from whichever particle is best at each
+        step; which path was right is only known later. The service calls this when a run
+        pauses or ends, so that the live map then shows what the downloaded files hold (in
+        RBPF mode the best particle's hits already lie along that path)."""
+        if self._scans:
+            evidence = (self._hits, int(self._map_ids[self._best]))
+            self._free = self._free_layer_along(self._history.path(self._best), evidence)
+            # A new layer numbers its tiles afresh, so signatures say nothing: send every tile
+            # the viewer has, or had (a tile only the old free space knew becomes unknown).
+            sent_keys = self._sent[0]
+            never = np.full(sent_keys.size, -2, dtype=np.int64)
+            self._sent = (sent_keys, never, never)
+        return self._changed_tiles()
+
+    def _free_layer_along(self, path: np.ndarray, evidence: tuple[TiledMaps, int]) -> TiledMaps:
+        """Free space of every processed scan from the poses of ``path``, each beam checked
+        for blocking against the hits of ``evidence``."""
+        s = self.settings
+        free = TiledMaps(1, s.resolution_m, s.tile_size_cells, s.free_min_log_odds, 0.0)
+        for pose, ranges in zip(path, self._scans, strict=True):
+            fx, fy = free_cells(
+                pose, ranges, self.sensor, s.resolution_m, self._mapper, evidence=evidence
+            )
+            free.add(np.array(0), fx, fy, self._mapper.log_odds_miss, cells_unique=True)
+        return free
 
     def _dense(self, hits: TiledMaps, hit_id: int, free: TiledMaps) -> OccupancyGrid:
         s = self.settings

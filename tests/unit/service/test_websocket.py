@@ -97,6 +97,13 @@ def test_snapshot_then_updates_rebuild_the_engine_map(client: TestClient) -> Non
     for key, cells in view.tiles.items():
         np.testing.assert_array_equal(cells, expected.get(key, np.full_like(cells, 255)))
     assert len(view.trajectory) == 15
+    # At the end the viewer's map is the exported one: the map.png the session wrote.
+    session = client.app.state.sessions.get(session_id)  # type: ignore[attr-defined]
+    np.testing.assert_allclose(
+        session.engine.best_map(rebuild=False).log_odds,
+        session.engine.best_map(rebuild=True).log_odds,
+        atol=1e-5,
+    )
 
 
 def test_a_malformed_message_gets_an_error_frame_and_the_socket_stays_open(

@@ -114,6 +114,33 @@ def test_the_live_path_rows_rebuild_the_best_particles_path_at_every_step(
     assert min(rewritten[20:]) == 0 and np.median(rewritten) < 35  # but mostly only the tail
 
 
+def test_settling_free_space_makes_the_live_map_the_exported_one(
+    room_run: list[Observation], ir_sensor: SensorGeometry
+) -> None:
+    """After a run the live map (drawn from whichever particle was best at each step) differs
+    from the export (everything along the final best path); settling makes them equal, and the
+    tiles it returns bring a viewer's copy there."""
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=8, resample_threshold=0.9, seed=2))
+    client: dict[tuple[int, int], np.ndarray] = {}
+    for o in room_run[:70]:
+        for tile in engine.update(o).changed_tiles:
+            client[(tile.tx, tile.ty)] = tile.cells
+    exported = engine.best_map(rebuild=True)
+    assert not np.array_equal(engine.best_map(rebuild=False).log_odds, exported.log_odds)
+    tiles = engine.settle_free_space()
+    for tile in tiles:
+        client[(tile.tx, tile.ty)] = tile.cells
+    live = engine.best_map(rebuild=False)
+    assert live.origin_xy_m == exported.origin_xy_m
+    np.testing.assert_allclose(live.log_odds, exported.log_odds, atol=1e-5)
+    truth = {(t.tx, t.ty): t.cells for t in engine.full_map_tiles()}
+    for key, cells in client.items():
+        np.testing.assert_array_equal(cells, truth.get(key, np.full((32, 32), 255, np.uint8)))
+    assert truth.keys() <= client.keys()
+    # The next update sends only what it changes again, not the whole map.
+    assert len(engine.update(room_run[70]).changed_tiles) < len(truth)
+
+
 def test_estimate_fields(room_run: list[Observation], ir_sensor: SensorGeometry) -> None:
     engine = SlamEngine(ir_sensor, SlamSettings(particles=25, seed=0))
     for o in room_run[:20]:
