@@ -170,6 +170,7 @@ def encode_changes(changes: Changes, session_id: str, world: dict[str, Any] | No
     sections["trajectory"] = changes.trajectory
     if latest is not None and latest.truth_map is not None:  # the simulator: the true path too
         sections["truth_trajectory"] = changes.truth_trajectory
+    sections["odometry_trajectory"] = changes.odometry_trajectory
     size = changes.tile_size
     sections["tile_xy"] = np.array([(t.tx, t.ty) for t in changes.tiles], dtype=np.int32).reshape(
         -1, 2

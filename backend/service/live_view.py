@@ -61,6 +61,7 @@ class Changes:
     trajectory_from: int
     trajectory: np.ndarray  # float64 (K, 4) t, x, y, theta
     truth_trajectory: np.ndarray  # float64 (K, 2) true x, y in the map frame, rows as trajectory's
+    odometry_trajectory: np.ndarray  # float64 (K, 2) dead-reckoning x, y, rows as trajectory's
     tiles: list[ChangedTile]
     tile_size: int
     resolution_m: float
@@ -85,6 +86,7 @@ class LiveView:
         self._trajectory: list[tuple[float, float, float, float]] = []
         self._row_seq: list[int] = []  # the seq of the update that last wrote each row
         self._truth_trajectory: list[tuple[float, float]] = []  # NaN where the truth is unknown
+        self._odometry_trajectory: list[tuple[float, float]] = []
         self._latest: Latest | None = None
         self._state = "created"
         self._stats: dict[str, Any] = {}
@@ -116,6 +118,7 @@ class LiveView:
             self._row_seq.extend([self._seq + 1] * (len(self._trajectory) - first))
             truth_xy = (truth_map[0], truth_map[1]) if truth_map is not None else (np.nan, np.nan)
             self._truth_trajectory.append(truth_xy)
+            self._odometry_trajectory.append((estimate.odometry.x, estimate.odometry.y))
             self._latest = Latest(
                 step=estimate.step,
                 t=estimate.t,
@@ -182,6 +185,9 @@ class LiveView:
             truth_trajectory = np.asarray(
                 self._truth_trajectory[rows_from:], dtype=np.float64
             ).reshape(-1, 2)
+            odometry_trajectory = np.asarray(
+                self._odometry_trajectory[rows_from:], dtype=np.float64
+            ).reshape(-1, 2)
             changes = Changes(
                 full=full,
                 seq=self._seq,
@@ -192,6 +198,7 @@ class LiveView:
                 trajectory_from=rows_from,
                 trajectory=trajectory,
                 truth_trajectory=truth_trajectory,
+                odometry_trajectory=odometry_trajectory,
                 tiles=sorted(tiles, key=lambda t: (t.ty, t.tx)),
                 tile_size=self.tile_size,
                 resolution_m=self.resolution_m,

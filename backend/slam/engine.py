@@ -244,6 +244,7 @@ class SlamEstimate:
     step: int  # 0 for the first observation, counting every update call
     t: float
     best_pose: Pose  # the particle with the highest weight
+    odometry: Pose  # the observation's odometry pose in the map frame: dead reckoning, to compare
     mean_pose: Pose  # weighted mean, circular mean for theta
     covariance: (
         np.ndarray
@@ -331,7 +332,7 @@ class SlamEngine:
         since = relative(self._last_odom, local)
         self._calls.append((float(observation.t), len(self._history) - 1, since))
         self._call_steps.append(len(self._history) - 1)
-        estimate = self._estimate(observation.t, ranges, since, resampled, processed)
+        estimate = self._estimate(observation.t, ranges, since, resampled, processed, local)
         self._step += 1
         return estimate
 
@@ -408,7 +409,13 @@ class SlamEngine:
     # --------------------------------------------------------------- estimates
 
     def _estimate(
-        self, t: float, ranges: np.ndarray, since: Pose, resampled: bool, processed: bool
+        self,
+        t: float,
+        ranges: np.ndarray,
+        since: Pose,
+        resampled: bool,
+        processed: bool,
+        odometry: Pose,
     ) -> SlamEstimate:
         w = self._weights
         poses = self._poses
@@ -431,6 +438,7 @@ class SlamEngine:
             step=self._step,
             t=float(t),
             best_pose=best,
+            odometry=odometry,
             mean_pose=compose(mean, since),
             covariance=covariance,
             effective_sample_size=effective_sample_size(w),

@@ -138,7 +138,7 @@ class Dashboard {
       field.addEventListener("input", () => this.updateButtons()); // other settings: a new run
     }
     byId("fit").addEventListener("click", () => this.renderer.fit());
-    for (const layer of ["world", "truth", "trajectory", "particles", "scan"] as const) {
+    for (const layer of ["world", "truth", "odometry", "trajectory", "particles", "scan"] as const) {
       const box = byId<HTMLInputElement>(`layer-${layer}`);
       box.addEventListener("change", () => {
         this.renderer.layers[layer] = box.checked;

@@ -48,8 +48,10 @@ export class SessionModel {
   world: WorldPlacement | null = null;
   particles: Float32Array = new Float32Array(0);
   scan: Float32Array = new Float32Array(0);
-  /** The estimated path (best pose per step, as the server sends it). */
+  /** The estimated path: the best particle's, as the server sends it (its tail may be rewritten). */
   readonly trajectory = new Polyline();
+  /** Dead reckoning: where the odometry alone puts the robot, row for row with `trajectory`. */
+  readonly odometryPath = new Polyline();
   /** The true path in the simulator: the `truth_trajectory` section, or each frame's `truth`. */
   readonly truthPath = new Polyline();
   framesApplied = 0;
@@ -75,6 +77,7 @@ export class SessionModel {
     this.scan = new Float32Array(0);
     this.trajectory.clear();
     this.truthPath.clear();
+    this.odometryPath.clear();
     this.tiles.clear(this.tiles.tileSize, this.tiles.resolutionM);
     this.dirty = true;
   }
@@ -91,6 +94,7 @@ export class SessionModel {
       this.tiles.clear(meta.tile.size, meta.tile.resolution_m);
       this.trajectory.clear();
       this.truthPath.clear();
+      this.odometryPath.clear();
       this.world = meta.world ?? null;
       this.particles = new Float32Array(0);
       this.scan = new Float32Array(0);
@@ -127,6 +131,14 @@ export class SessionModel {
     if (particles !== null) this.particles = particles.data.slice();
     const scan = sectionOf(frame, "scan", Float32Array);
     if (scan !== null) this.scan = scan.data.slice();
+
+    const odometry = sectionOf(frame, "odometry_trajectory", Float64Array);
+    if (odometry !== null) {
+      this.odometryPath.truncate(meta.trajectory_from);
+      for (let i = 0; i < odometry.data.length / 2; i += 1) {
+        this.odometryPath.push(odometry.data[2 * i] as number, odometry.data[2 * i + 1] as number);
+      }
+    }
 
     const trajectory = sectionOf(frame, "trajectory", Float64Array);
     if (trajectory !== null) {

@@ -13,6 +13,7 @@ import { scaleBar, View } from "./view";
 export interface Layers {
   world: boolean;
   truth: boolean;
+  odometry: boolean;
   particles: boolean;
   scan: boolean;
   trajectory: boolean;
@@ -25,6 +26,7 @@ export const PAINT_BUDGET_MS = 6; // the virtual EV3's footprint (backend RobotG
 const COLOURS = {
   background: "#c9ced6", // unknown
   truthPath: "#15803d",
+  odometryPath: "#0e7490",
   path: "#c8102e",
   ray: "rgba(234, 88, 12, 0.55)",
   hit: "#ea580c",
@@ -79,7 +81,14 @@ async function loadWorldImage(url: string): Promise<HTMLCanvasElement> {
 
 export class Renderer {
   readonly view = new View();
-  readonly layers: Layers = { world: true, truth: true, particles: true, scan: true, trajectory: true };
+  readonly layers: Layers = {
+    world: true,
+    truth: true,
+    odometry: false,
+    particles: true,
+    scan: true,
+    trajectory: true,
+  };
   framesDrawn = 0;
   /** Milliseconds the last draws took (a moving average). */
   drawMs = 0;
@@ -266,6 +275,7 @@ export class Renderer {
     ctx.globalAlpha = 1;
 
     if (this.layers.truth) this.drawPath(model.truthPath.points, model.truthPath.length, COLOURS.truthPath, [6, 4]);
+    if (this.layers.odometry) this.drawPath(model.odometryPath.points, model.odometryPath.length, COLOURS.odometryPath, [2, 3]);
     if (this.layers.trajectory) this.drawPath(model.trajectory.points, model.trajectory.length, COLOURS.path, []);
     if (this.layers.scan) this.drawScan();
     if (this.layers.particles) this.drawParticles();

@@ -86,6 +86,25 @@ describe("SessionModel", () => {
     assert.equal(model.truthPath.points[2 * 4], 0.4);
   });
 
+  test("the odometry path follows the rows, rewritten from trajectory_from like the estimate", () => {
+    const model = new SessionModel(surfaces);
+    const odometry = (from: number, count: number): Float64Array =>
+      new Float64Array(Array.from({ length: count }, (_, i) => [10 + from + i, -(from + i)]).flat());
+    const frame = (type: "snapshot" | "update", from: number, count: number) =>
+      decodeFrame(
+        encodeFrame(type, meta({ seq: from + 1, trajectory_from: from, trajectory_length: from + count }), {
+          trajectory: { data: trajectoryRows(from, count), shape: [count, 4] },
+          odometry_trajectory: { data: odometry(from, count), shape: [count, 2] },
+        }),
+      );
+    assert.ok(model.apply(frame("snapshot", 0, 4)));
+    assert.equal(model.odometryPath.length, 4);
+    assert.ok(model.apply(frame("update", 2, 3))); // rows 2 … 4: the tail was rewritten
+    assert.equal(model.odometryPath.length, 5);
+    assert.equal(model.odometryPath.length, model.trajectory.length);
+    assert.deepEqual([...model.odometryPath.points.slice(0, 10)], [10, -0, 11, -1, 12, -2, 13, -3, 14, -4]);
+  });
+
   test("an update of another epoch asks for a resynchronisation", () => {
     const model = new SessionModel(surfaces);
     model.apply(frameOf("snapshot", meta({}), trajectoryRows(0, 1)));

@@ -217,7 +217,7 @@ class Dashboard:
         """Map canvas pixels of one colour, outside the scale bar in the lower-left corner.
 
         ``dark``: nearly black, the occupied cells (walls) of the map; ``world``: the slate
-        blue of the true world's walls.
+        blue of the true world's walls; ``odometry``: the teal of the dead-reckoning path.
         """
         return int(
             self.page.evaluate(
@@ -231,7 +231,10 @@ class Dashboard:
                   const p = i / 4, x = p % canvas.width, y = Math.floor(p / canvas.width);
                   if (x < barRight && y > barTop) continue;
                   const [r, g, b] = [data[i], data[i + 1], data[i + 2]];
-                  if (kind === 'dark' ? r < 50 && g < 50 && b < 50 : b > 120 && r < 80 && g < 100) count += 1;
+                  const hit = kind === 'dark' ? r < 50 && g < 50 && b < 50
+                    : kind === 'odometry' ? r < 40 && g > 100 && g < 135 && b > 125 && b < 165
+                    : b > 120 && r < 80 && g < 100;
+                  if (hit) count += 1;
                 }
                 return count;
             }""",

@@ -66,4 +66,14 @@ def test_step_start_pause_reset(
     expect(page.locator("#stat-steps")).to_have_text("400 / 400")
     expect(page.locator("#stat-ess")).to_contain_text("of 30")
     screenshot("finished")
+
+    # The odometry layer (off at first) draws where the encoders alone put the robot.
+    odometry = page.get_by_test_id("layer-odometry")
+    expect(odometry).not_to_be_checked()
+    assert dashboard.canvas_pixels("odometry") == 0
+    odometry.check()
+    drawn = dashboard.hook("framesDrawn")
+    dashboard.wait_for(f"h.framesDrawn > {drawn}")
+    assert dashboard.canvas_pixels("odometry") > 200
+    screenshot("odometry")
     assert page_errors == []

@@ -20,6 +20,7 @@ from backend.service.frames import (
 from backend.service.live_view import Cursor, LiveView
 from backend.sim.world import BUNDLED_WORLDS_DIR, load_world
 from backend.slam.engine import SlamEngine, SlamEstimate, SlamSettings
+from backend.slam.pose import relative
 
 
 def estimates(count: int, seed: int = 0) -> tuple[SlamEngine, list[SlamEstimate]]:
@@ -158,10 +159,33 @@ def test_a_viewer_is_sent_the_rows_a_new_best_particle_rewrote() -> None:
         resent_old_rows += len(client) - changes.trajectory_from
         client = np.vstack([client[: changes.trajectory_from], changes.trajectory])
         assert len(changes.truth_trajectory) == len(changes.trajectory)
+        assert len(changes.odometry_trajectory) == len(changes.trajectory)
         cursor = changes.cursor
         assert len(client) == k + 1
     np.testing.assert_allclose(client, engine.best_trajectory())
     assert resent_old_rows > 0  # the best particle did switch to another lineage
+
+
+def test_frames_carry_the_odometry_path_in_the_map_frame() -> None:
+    """The dead-reckoning path, row for row with the estimate: the first odometry pose is the
+    map frame's origin, so its rows are each step's odometry relative to the first."""
+    link = open_sim_link(load_world(BUNDLED_WORLDS_DIR / "arena.yaml"), seed=4)
+    engine = SlamEngine(link.sensor, SlamSettings.for_sensor(link.sensor, particles=5, seed=4))
+    view = LiveView(engine.settings.tile_size_cells, engine.settings.resolution_m)
+    observations = []
+    for i in range(6):
+        observations.append(link.scan())
+        view.apply(engine.update(observations[-1]), None)
+        link.move(0.05) if i % 2 else link.rotate(0.4)
+    changes = view.changes_since(Cursor())
+    assert changes is not None
+    frame = decode_frame(encode_changes(changes, "s1", world=None))
+    odometry = frame.sections["odometry_trajectory"]
+    assert odometry.shape == (6, 2) and odometry.dtype == np.float64
+    first = observations[0].odom
+    expected = [tuple(relative(first, o.odom))[:2] for o in observations]
+    np.testing.assert_allclose(odometry, expected, atol=1e-12)
+    assert np.hypot(*odometry[-1]) > 0.05  # the robot did move
 
 
 def test_a_status_change_alone_is_an_update_and_a_reset_a_snapshot() -> None:
