@@ -104,6 +104,23 @@ def map_matrix(grid: OccupancyGrid) -> np.ndarray:
     return matrix
 
 
+def grid_from_matrix(
+    matrix: np.ndarray, origin_xy_m: tuple[float, float], resolution_m: float
+) -> OccupancyGrid:
+    """The grid of a saved ``.npy`` matrix (the inverse of :func:`map_matrix` for the classes:
+    log-odds +1 occupied, -1 free, 0 unknown), to rebuild the files derived from it."""
+    log_odds = np.zeros(matrix.shape, dtype=np.float32)
+    log_odds[matrix == NPY_OCCUPIED] = 1.0
+    log_odds[matrix == NPY_FREE] = -1.0
+    return OccupancyGrid(
+        log_odds=log_odds,
+        origin_xy_m=origin_xy_m,
+        resolution_m=resolution_m,
+        occupied_log_odds=0.5,
+        free_log_odds=-0.5,
+    )
+
+
 def map_npy_bytes(grid: OccupancyGrid) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, map_matrix(grid), allow_pickle=False)

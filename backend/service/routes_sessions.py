@@ -12,7 +12,7 @@ from starlette.concurrency import run_in_threadpool
 from backend.service.routes_worlds import CreatedOut
 from backend.service.session import SessionConfig
 from backend.service.session_manager import ServiceError, SessionManager
-from backend.service.snapshots import MAP_FILES, MEDIA_TYPES
+from backend.service.snapshots import MAP_FILES, MEDIA_TYPES, QUADTREE_FILE, restore_quadtree
 from backend.service.storage import SessionRecord
 
 router = APIRouter(prefix="/api", tags=["sessions"])
@@ -211,7 +211,10 @@ def download(request: Request, session_id: str, file_name: str) -> FileResponse:
     if file_name == "log.jsonl":
         path = storage.session_log_path(session_id)
     else:
-        path = storage.session_map_dir(session_id) / file_name
+        folder = storage.session_map_dir(session_id)
+        if file_name == QUADTREE_FILE:  # a snapshot saved while running has none: make it
+            restore_quadtree(folder)
+        path = folder / file_name
     if not path.is_file():
         raise HTTPException(
             404,

@@ -8,8 +8,13 @@ from __future__ import annotations
 
 import io
 import zipfile
+from pathlib import Path
 
-from backend.export.map_files import FILE_NAMES, export_bytes
+import numpy as np
+import yaml
+
+from backend.export.map_files import FILE_NAMES, export_bytes, grid_from_matrix, map_quadtree_bytes
+from backend.files import write_atomic
 from backend.slam.grid_map import OccupancyGrid
 
 MAP_FILES = FILE_NAMES
@@ -27,6 +32,28 @@ ZIP_TIME = (2024, 1, 1, 0, 0, 0)  # fixed, so that equal maps give byte-identica
 
 
 QUADTREE_FILE = "map_quadtree.pickle"
+
+
+def restore_quadtree(folder: Path) -> bool:
+    """Write the ``quads`` tree of a snapshot saved without one, from its ``map.npy`` and
+    ``map.yaml`` (the tree holds exactly the matrix's classified cells); whether it is there.
+
+    Periodic snapshots of a running session leave the tree out, so after a crash the last
+    snapshot has none; it is made when first downloaded instead of being missing."""
+    tree = folder / QUADTREE_FILE
+    if tree.is_file():
+        return True
+    matrix_file, yaml_file = folder / "map.npy", folder / "map.yaml"
+    if not (matrix_file.is_file() and yaml_file.is_file()):
+        return False
+    placement = yaml.safe_load(yaml_file.read_text())
+    grid = grid_from_matrix(
+        np.load(matrix_file, allow_pickle=False),
+        (float(placement["origin"][0]), float(placement["origin"][1])),
+        float(placement["resolution"]),
+    )
+    write_atomic(tree, map_quadtree_bytes(grid))
+    return True
 
 
 def export_files(grid: OccupancyGrid, *, with_quadtree: bool = True) -> dict[str, bytes]:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
+import pickle
 import signal
 import socket
 import subprocess
@@ -13,6 +15,8 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 SNAPSHOT_INTERVAL_S = 5.0  # ServiceSettings' default, which `serve` uses
 
@@ -152,6 +156,12 @@ def test_kill_9_and_restart_keeps_every_session(tmp_path: Path) -> None:
         csv_rows = server.download(f"/api/sessions/{running}/trajectory.csv").decode().splitlines()
         assert csv_rows[0] == "t,x,y,theta" and len(csv_rows) > 2
         assert len(server.download(f"/api/sessions/{running}/map.zip")) > 0
+        # The crash left a snapshot without the quads tree: it is made from map.npy on demand.
+        assert not (data_dir / "sessions" / running / "map" / "map_quadtree.pickle").exists()
+        tree = pickle.loads(server.download(f"/api/sessions/{running}/map_quadtree.pickle"))
+        matrix = np.load(io.BytesIO(server.download(f"/api/sessions/{running}/map.npy")))
+        occupied = sum(1 for point in tree if point.data == "OCCUPIED")
+        assert occupied == int(np.count_nonzero(matrix == 100)) > 0
         log_lines = server.download(f"/api/sessions/{running}/log.jsonl").splitlines()
         assert len(log_lines) >= len(csv_rows)  # the log is flushed every step
         assert listed[idle]["state"] == "failed"

@@ -16,8 +16,11 @@ from backend.export.map_files import (
     FILE_NAMES,
     export_all,
     export_bytes,
+    grid_from_matrix,
+    map_npy_bytes,
     map_pgm_bytes,
     map_quadtree,
+    map_quadtree_bytes,
     map_yaml_text,
     trajectory_csv_text,
 )
@@ -133,3 +136,18 @@ def test_export_all_writes_every_file_and_they_parse(tmp_path: Path) -> None:
         assert len(pickle.load(stream)) == 7
     assert (out / "trajectory.csv").read_text().startswith("t,x,y,theta\n")
     assert export_bytes(grid)["map.pgm"] == (out / "map.pgm").read_bytes()
+
+
+def test_a_grid_rebuilt_from_its_npy_gives_the_same_quadtree() -> None:
+    """What a crashed session's download relies on: map.npy and the YAML's origin and
+    resolution are enough to make the same quads tree, byte for byte."""
+    rng = np.random.default_rng(1)
+    log_odds = rng.choice([-1.0, 0.0, 3.0], size=(37, 51)).astype(np.float32)
+    grid = OccupancyGrid(log_odds, (-0.731, 2.118), 0.01, 1.2, -0.35)
+    matrix = np.load(io.BytesIO(map_npy_bytes(grid)))
+    placement = yaml.safe_load(map_yaml_text(grid))
+    rebuilt = grid_from_matrix(
+        matrix, (placement["origin"][0], placement["origin"][1]), placement["resolution"]
+    )
+    np.testing.assert_array_equal(rebuilt.classes(), grid.classes())
+    assert map_quadtree_bytes(rebuilt) == map_quadtree_bytes(grid)
