@@ -302,6 +302,7 @@ class SlamEngine:
         # What the live view was last sent: tile keys and the hits' and free layer's signatures.
         self._sent = (np.zeros(0, dtype=np.int64),) * 3
         self._step = 0
+        self._settled = False  # the live map is the rebuilt one (settle_free_space, no update since)
 
     # ----------------------------------------------------------------- the loop
 
@@ -313,6 +314,7 @@ class SlamEngine:
                 f"scan has {ranges.size} ranges; the sensor has {self.sensor.beam_count} beams"
             )
         odom = Pose(*(float(v) for v in observation.odom))
+        self._settled = False
         if self._odom0 is None:
             self._odom0 = odom
         local = relative(self._odom0, odom)
@@ -460,8 +462,8 @@ class SlamEngine:
         """(first call, rows t, x, y, theta) of the best path that differ from the last sent."""
         first_step = self._history.revise(self._best, self._live_path)
         first_call = min(bisect.bisect_left(self._call_steps, first_step), len(self._calls) - 1)
-        poses = self._history.poses_at(self._live_path, self._call_steps[first_call])
         base = self._call_steps[first_call]
+        poses = self._history.poses_at(self._live_path, base)
         rows = []
         for t, k, since in self._calls[first_call:]:
             pose = compose(Pose(*poses[k - base]), since)
@@ -550,10 +552,11 @@ class SlamEngine:
         best particle's final path: first all hits, then free space with the
         blocking rule checked against those hits. Scans skipped by the update rule
         (min_travel_m) stay out: placed by odometry alone they would blur the walls. ``rebuild=False`` returns the
-        live map (the best particle's hits plus the shared free layer).
+        live map (the best particle's hits plus the shared free layer). Right after
+        :meth:`settle_free_space` in RBPF mode the two are the same, and the live one is returned.
         """
         s = self.settings
-        if rebuild and self._scans:
+        if rebuild and self._scans and not (self._rbpf and self._settled):
             hits = TiledMaps(1, s.resolution_m, s.tile_size_cells, 0.0, s.hits_max_log_odds)
             path = self._history.path(self._best)
             for pose, ranges in zip(path, self._scans, strict=True):
@@ -574,6 +577,9 @@ class SlamEngine:
         if self._scans:
             evidence = (self._hits, int(self._map_ids[self._best]))
             self._free = self._free_layer_along(self._history.path(self._best), evidence)
+            # In RBPF mode the best particle's hits lie along that path: the live map now is
+            # the rebuilt one, and best_map(rebuild=True) need not build it again.
+            self._settled = True
             # A new layer numbers its tiles afresh, so signatures say nothing: send every tile
             # the viewer has, or had (a tile only the old free space knew becomes unknown).
             sent_keys = self._sent[0]

@@ -224,17 +224,19 @@ class Dashboard {
 
   // ----------------------------------------------------------------- sessions
 
-  private wanted(): RunSettings | null {
-    const world = this.worlds.selected;
-    if (world === null) return null;
+  /** The Run panel's particles, step limit and speed, which every kind of session takes. */
+  private runFields(): { particles: number; max_steps: number; speed: number } {
     return {
-      source: "sim",
-      world_id: world.id,
-      policy: this.fields.policy.value as Policy,
       particles: Math.round(Number(this.fields.particles.value) || 100),
       max_steps: Math.round(Number(this.fields.maxSteps.value) || 1000),
       speed: Number(this.fields.speed.value) || 0,
     };
+  }
+
+  private wanted(): RunSettings | null {
+    const world = this.worlds.selected;
+    if (world === null) return null;
+    return { source: "sim", world_id: world.id, policy: this.fields.policy.value as Policy, ...this.runFields() };
   }
 
   /** Whether the shown session can go on (rather than a new one be made) for these settings. */
@@ -269,7 +271,7 @@ class Dashboard {
       }
       const id = this.session?.id;
       if (id === undefined) return;
-      const speed = Number(this.fields.speed.value) || 0;
+      const { speed } = this.runFields();
       if (this.settings?.source !== "ev3" && this.session?.settings.speed !== speed && action === "start") {
         await this.api.setSpeed(id, speed);
       }
@@ -280,13 +282,7 @@ class Dashboard {
 
   /** Replay an uploaded log as a new session with the Run panel's settings, and start it. */
   private async replayLog(logId: string): Promise<void> {
-    const { id } = await this.api.createSession({
-      source: "log",
-      log_id: logId,
-      particles: Math.round(Number(this.fields.particles.value) || 100),
-      max_steps: Math.round(Number(this.fields.maxSteps.value) || 1000),
-      speed: Number(this.fields.speed.value) || 0,
-    });
+    const { id } = await this.api.createSession({ source: "log", log_id: logId, ...this.runFields() });
     const info = await this.api.getSession(id);
     const world = info.world_id ? this.worlds.worlds.find((w) => w.id === info.world_id) : undefined;
     if (world) this.worlds.select(world); // a simulator log: show its world under the map
@@ -297,13 +293,13 @@ class Dashboard {
 
   /** Create a session that drives a real EV3 with the Run panel's policy, and show it. */
   private async connectEv3(target: { host: string; port: number; token: string }): Promise<string> {
-    const wanted = this.wanted();
+    const { particles, max_steps } = this.runFields();
     const { id } = await this.api.createSession({
       source: "ev3",
       ...target,
       policy: (this.fields.policy.value as Policy) ?? "teleop",
-      particles: wanted?.particles ?? 100,
-      max_steps: wanted?.max_steps ?? 1000,
+      particles,
+      max_steps,
     });
     this.attach(await this.api.getSession(id));
     return id;
@@ -321,7 +317,7 @@ class Dashboard {
   private async changeSpeed(): Promise<void> {
     const id = this.session?.id;
     if (id === undefined || !this.session?.live || this.settings?.source === "ev3") return;
-    const speed = Number(this.fields.speed.value) || 0;
+    const { speed } = this.runFields();
     const state = this.model.state === "connecting" ? this.session.state : this.model.state;
     if (!["created", "running", "paused", "disconnected"].includes(state)) return;
     // not behind the busy guard: a speed change must not be lost while a start is in flight

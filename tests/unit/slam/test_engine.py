@@ -132,7 +132,8 @@ def test_settling_free_space_makes_the_live_map_the_exported_one(
         client[(tile.tx, tile.ty)] = tile.cells
     live = engine.best_map(rebuild=False)
     assert live.origin_xy_m == exported.origin_xy_m
-    np.testing.assert_allclose(live.log_odds, exported.log_odds, atol=1e-5)
+    np.testing.assert_array_equal(live.log_odds, exported.log_odds)
+    np.testing.assert_array_equal(engine.best_map(rebuild=True).log_odds, exported.log_odds)
     truth = {(t.tx, t.ty): t.cells for t in engine.full_map_tiles()}
     for key, cells in client.items():
         np.testing.assert_array_equal(cells, truth.get(key, np.full((32, 32), 255, np.uint8)))
