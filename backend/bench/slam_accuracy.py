@@ -46,6 +46,7 @@ from backend.sim.world import BUNDLED_WORLDS_DIR, World
 from backend.slam.engine import SlamEngine, SlamSettings
 from backend.slam.geometry import SensorGeometry
 from backend.slam.grid_map import OccupancyGrid
+from backend.slam.loop_closure import LoopClosureSettings
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, compose, relative
 
@@ -105,6 +106,7 @@ class RunResult:
     scans_per_second: float
     memory_per_particle_bytes: float
     engine: SlamEngine | None
+    finish_seconds: float = 0.0  # the final path after the run (loop closure, if on)
 
 
 def run_engine(
@@ -115,11 +117,14 @@ def run_engine(
     for observation in observations:
         engine.update(observation)
     seconds = time.perf_counter() - started
+    finish_started = time.perf_counter()
+    trajectory = engine.best_trajectory()
     return RunResult(
-        engine.best_trajectory(),
+        trajectory,
         len(observations) / seconds,
         engine.memory_bytes_per_particle(),
         engine,
+        time.perf_counter() - finish_started,
     )
 
 
@@ -151,6 +156,10 @@ VARIANTS: tuple[tuple[str, dict[str, object] | None], ...] = (
     ("single map, 30 particles", {"mode": "single", "particles": 30}),
     ("RBPF, 30 particles", {"particles": 30}),
     ("RBPF, 100 particles", {"particles": 100}),
+    (
+        "RBPF, 100 particles + loop closure",
+        {"particles": 100, "loop_closure": LoopClosureSettings()},
+    ),
 )
 
 
@@ -312,6 +321,7 @@ def sim_section(quick: bool) -> list[str]:
                         map_coverage(grid, world, start, alignment)
                     )
                     row.setdefault("sps", []).append(result.scans_per_second)
+                    row.setdefault("finish", []).append(result.finish_seconds)
                     row.setdefault("mem", []).append(result.memory_per_particle_bytes)
                     if "peak" not in row:  # once per variant: tracing slows the run down
                         row["peak"] = [peak_memory_bytes(sensor, settings, observations)]
@@ -348,11 +358,20 @@ def sim_section(quick: bool) -> list[str]:
     for world_name, rows in per_world.items():
         cells = " | ".join(f"{100 * statistics.mean(rows[name]):.1f}" for name, _ in VARIANTS)
         lines.append(f"| {world_name} | {cells} |")
-    lines += ["", *target_lines(per_world, precision_per_world)]
+    closing = table[LOOP_CLOSURE_VARIANT].get("finish")
+    if closing:
+        lines += [
+            "",
+            f"Loop closure runs once, after the filter: {statistics.median(closing):.1f} s per "
+            f"{steps}-scan run (median; the scans/s column counts the filter only).",
+        ]
+    for variant in (TARGET_VARIANT, LOOP_CLOSURE_VARIANT):
+        lines += ["", *target_lines(per_world, precision_per_world, variant)]
     return lines
 
 
 TARGET_VARIANT = "RBPF, 100 particles"
+LOOP_CLOSURE_VARIANT = "RBPF, 100 particles + loop closure"
 TARGET_ATE_M = 0.03
 TARGET_ATE_SHARE_OF_DEAD_RECKONING = 0.25
 TARGET_PRECISION = 0.95
@@ -361,11 +380,12 @@ TARGET_PRECISION = 0.95
 def target_lines(
     ate_per_world: dict[str, dict[str, list[float]]],
     precision_per_world: dict[str, dict[str, list[float]]],
+    variant: str = TARGET_VARIANT,
 ) -> list[str]:
     """The issue's targets per world, on the means: ATE at most 3 cm and at most a quarter
     of dead reckoning's, map precision at least 0.95, for the RBPF with 100 particles."""
     lines = [
-        f"Targets per world ({TARGET_VARIANT}, means over the runs): ATE at most "
+        f"Targets per world ({variant}, means over the runs): ATE at most "
         f"{100 * TARGET_ATE_M:.0f} cm and at most a quarter of dead reckoning's; map precision "
         f"at least {TARGET_PRECISION}.",
         "",
@@ -373,14 +393,14 @@ def target_lines(
         "|---|---:|---:|---|---:|---|",
     ]
     for world_name, rows in ate_per_world.items():
-        if TARGET_VARIANT not in rows:
+        if variant not in rows:
             continue
-        ate = statistics.mean(rows[TARGET_VARIANT])
+        ate = statistics.mean(rows[variant])
         allowed = min(
             TARGET_ATE_M,
             TARGET_ATE_SHARE_OF_DEAD_RECKONING * statistics.mean(rows["dead reckoning"]),
         )
-        precision = statistics.mean(precision_per_world[world_name][TARGET_VARIANT])
+        precision = statistics.mean(precision_per_world[world_name][variant])
         lines.append(
             f"| {world_name} | {100 * ate:.1f} | {100 * allowed:.1f} | "
             f"{'yes' if ate <= allowed else 'no'} | {precision:.3f} | "

@@ -26,6 +26,7 @@ from backend.files import write_atomic
 from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
 from backend.slam.engine import MODES, SlamEngine, SlamSettings
+from backend.slam.loop_closure import LoopClosureSettings
 
 PROGRESS_INTERVAL_S = 0.5
 
@@ -63,6 +64,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "linearUpdate (default 0: every scan; the other scans are placed by odometry)",
     )
     parser.add_argument(
+        "--loop-closure",
+        action="store_true",
+        help="after the filter, close the loops it missed (a pose graph over its path with "
+        "submap matching) before writing the map and trajectory",
+    )
+    parser.add_argument(
         "--angular-update",
         type=float,
         default=None,
@@ -90,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["min_travel_m"] = args.linear_update
     if args.angular_update is not None:
         overrides["min_turn_rad"] = args.angular_update
+    if args.loop_closure:
+        overrides["loop_closure"] = LoopClosureSettings()
     try:
         settings = SlamSettings.for_sensor(log.header.sensor, **overrides)
     except ValueError as error:
@@ -116,7 +125,9 @@ def run(args: argparse.Namespace) -> int:
     if scans == 0:
         print(f"error: {args.log} contains no scans", file=sys.stderr)
         return 2
+    tick = time.perf_counter()
     grid = engine.best_map()
+    map_seconds = time.perf_counter() - tick
     export_all(grid, args.out)
     stats = {
         "log": str(args.log),
@@ -131,6 +142,9 @@ def run(args: argparse.Namespace) -> int:
         "resolution_m": settings.resolution_m,
         "wall_seconds": round(time.perf_counter() - started, 3),
         "slam_seconds": round(slam_seconds, 3),
+        "map_seconds": round(map_seconds, 3),  # the final map, loop closure included
+        "loop_closure": settings.loop_closure is not None,
+        "loops_closed": engine.loops_closed,
         "scans_per_second": round(scans / slam_seconds, 1) if slam_seconds > 0 else None,
         "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "map_memory_per_particle_bytes": round(engine.memory_bytes_per_particle()),

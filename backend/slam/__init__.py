@@ -21,6 +21,9 @@ Read it in this order, like a textbook chapter (Thrun, Burgard, Fox,
     particle paths through resampling, from parent pointers;
 ``grid_map``
     a dense snapshot of a map for exports;
+``correlative_matching``, ``pose_graph``, ``loop_closure``
+    after the filter: submaps matched by exhaustive search (Olson 2009), a 2-D pose
+    graph solved by Gauss-Newton (ch. 11), and the loop closure that joins them;
 ``engine``
     the Rao-Blackwellized particle filter that ties them together (ch. 13),
     ``SlamSettings``, ``SlamEngine``, ``SlamEstimate``.

@@ -48,6 +48,7 @@ import numpy as np
 from backend.slam.geometry import SensorGeometry
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.likelihood_field import LikelihoodField
+from backend.slam.loop_closure import LoopCloser, LoopClosureSettings
 from backend.slam.motion_model import OdometryDelta, OdometryMotionModel, decompose
 from backend.slam.observation import Observation
 from backend.slam.occupancy_mapping import (
@@ -135,6 +136,10 @@ class SlamSettings:
     # angularUpdate); skipped scans still get a pose from odometry. 0: every scan.
     min_travel_m: float = 0.0
     min_turn_rad: float = 0.0
+    # Close the loops the filter missed (loop_closure), in best_trajectory and the rebuilt map;
+    # None: off (the live service, whose live map follows the particles). On the simulated
+    # EV3 it took loops from 3.12 to 2.63 cm and office from 4.53 to 4.23 cm (slam_tuning.md).
+    loop_closure: LoopClosureSettings | None = None
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -296,13 +301,20 @@ class SlamEngine:
         self._last_odom = Pose(0.0, 0.0, 0.0)  # odometry (map-aligned) at the last processed step
         self._history = AncestryTrajectories()
         self._scans: list[np.ndarray] = []  # the processed scans, for the export's map rebuild
+        self._scan_odometry: list[Pose] = []  # the odometry (map frame) at each processed scan
+        self._loop_closer = (
+            LoopCloser(sensor, self._motion, s.loop_closure) if s.loop_closure else None
+        )
+        self._closed: tuple[tuple[int, int], np.ndarray] | None = None  # cached final path
         self._calls: list[tuple[float, int, Pose]] = []  # (t, processed step, odometry since it)
         self._call_steps: list[int] = []  # the processed step of each call, for bisecting
         self._live_path: list[int] = []  # particle index per processed step of the path last sent
         # What the live view was last sent: tile keys and the hits' and free layer's signatures.
         self._sent = (np.zeros(0, dtype=np.int64),) * 3
         self._step = 0
-        self._settled = False  # the live map is the rebuilt one (settle_free_space, no update since)
+        self._settled = (
+            False  # the live map is the rebuilt one (settle_free_space, no update since)
+        )
 
     # ----------------------------------------------------------------- the loop
 
@@ -331,6 +343,7 @@ class SlamEngine:
         if processed:
             self._last_odom = local
             self._scans.append(ranges)
+            self._scan_odometry.append(local)
         since = relative(self._last_odom, local)
         self._calls.append((float(observation.t), len(self._history) - 1, since))
         self._call_steps.append(len(self._history) - 1)
@@ -538,12 +551,29 @@ class SlamEngine:
         """``(calls, 4)`` rows ``t, x, y, theta`` of the best particle's path, one per update call."""
         if not self._calls:
             return np.zeros((0, 4))
-        path = self._history.path(self._best)
+        path = self.final_path()
         rows = []
         for t, k, since in self._calls:
             pose = compose(Pose(*path[k]), since)
             rows.append((t, pose.x, pose.y, pose.theta))
         return np.array(rows, dtype=np.float64)
+
+    def final_path(self) -> np.ndarray:
+        """``(processed scans, 3)``: the best particle's path, with loops closed if the
+        settings ask for it (computed once per state of the filter)."""
+        path = self._history.path(self._best)
+        if self._loop_closer is None:
+            return path
+        key = (len(self._scans), self._best)
+        if self._closed is None or self._closed[0] != key:
+            odometry = np.array(self._scan_odometry, dtype=np.float64).reshape(-1, 3)
+            self._closed = (key, self._loop_closer.close_loops(path, odometry, self._scans))
+        return self._closed[1]
+
+    @property
+    def loops_closed(self) -> int:
+        """Loop-closure edges found for the last final path (0 when loop closure is off)."""
+        return self._loop_closer.loops_closed if self._loop_closer is not None else 0
 
     def best_map(self, rebuild: bool = True) -> OccupancyGrid:
         """The best particle's map as a dense grid, with its trajectory.
@@ -556,9 +586,10 @@ class SlamEngine:
         :meth:`settle_free_space` in RBPF mode the two are the same, and the live one is returned.
         """
         s = self.settings
-        if rebuild and self._scans and not (self._rbpf and self._settled):
+        settled = self._rbpf and self._settled and self._loop_closer is None
+        if rebuild and self._scans and not settled:
             hits = TiledMaps(1, s.resolution_m, s.tile_size_cells, 0.0, s.hits_max_log_odds)
-            path = self._history.path(self._best)
+            path = self.final_path()
             for pose, ranges in zip(path, self._scans, strict=True):
                 integrate_hits(
                     hits, np.array([0]), pose[None, :], ranges, self.sensor, self._mapper

@@ -78,6 +78,17 @@ class OdometryMotionModel:
             a1 * r2 * r2 + a2 * t * t,
         )
 
+    def covariance(self, delta: OdometryDelta) -> np.ndarray:
+        """Covariance (3, 3) of the motion as a relative pose (x, y, theta in the start frame),
+        to first order: the (rot1, trans, rot2) variances carried through the motion's
+        Jacobian. The pose graph's odometry edges use it."""
+        var_r1, var_t, var_r2 = self.variances(delta)
+        c, s = np.cos(delta.rot1), np.sin(delta.rot1)
+        jacobian = np.array(
+            [[-delta.trans * s, c, 0.0], [delta.trans * c, s, 0.0], [1.0, 0.0, 1.0]]
+        )
+        return jacobian @ np.diag([var_r1, var_t, var_r2]) @ jacobian.T
+
     def sample(
         self, poses: np.ndarray, delta: OdometryDelta, rng: np.random.Generator
     ) -> np.ndarray:

@@ -14,6 +14,7 @@ from backend.bench import slam_accuracy as bench
 from backend.sim.world import BUNDLED_WORLDS_DIR, load_world
 from backend.slam.engine import SlamSettings
 from backend.slam.grid_map import OccupancyGrid
+from backend.slam.loop_closure import LoopClosureSettings
 from backend.slam.pose import Pose, compose
 
 WORLD = BUNDLED_WORLDS_DIR / "labyrinth.yaml"
@@ -40,6 +41,42 @@ def test_rbpf_maps_the_labyrinth_better_than_dead_reckoning() -> None:
     # Dead reckoning is sometimes lucky on one run; on average SLAM must be clearly better.
     assert max(slam_ates) < 0.06
     assert np.mean(slam_ates) < 0.6 * np.mean(dead_ates)
+
+
+def test_loop_closure_repairs_a_loop_the_filter_missed() -> None:
+    """In the loops world, recording seed 4, the robot is back near its start with more drift
+    than the particles span; loop closure finds the place again, and both the path and the
+    rebuilt map (its trajectory is the closed one) improve."""
+    sensor, observations, world = bench.record_sim_run(
+        BUNDLED_WORLDS_DIR / "loops.yaml", steps=300, seed=4
+    )
+    truth = np.array([o.truth for o in observations])
+    start = Pose(*truth[0])
+    results = {}
+    for closing in (False, True):
+        settings = replace(
+            SlamSettings.for_sensor(sensor),
+            seed=4,
+            loop_closure=LoopClosureSettings() if closing else None,
+        )
+        result = bench.run_engine(sensor, settings, observations)
+        assert result.engine is not None
+        grid = result.engine.best_map()
+        np.testing.assert_array_equal(grid.trajectory, result.trajectory)
+        xy = np.array([compose(start, Pose(x, y, th))[:2] for _, x, y, th in result.trajectory])
+        alignment = bench.align_se2(xy, truth[:, :2])
+        results[closing] = (
+            bench.ate_m(xy, truth[:, :2]),
+            bench.map_precision(grid, world, start, alignment),
+            result.engine.loops_closed,
+        )
+    (ate_open, precision_open, _), (ate_closed, precision_closed, loops) = (
+        results[False],
+        results[True],
+    )
+    assert loops > 0
+    assert ate_closed < 0.6 * ate_open
+    assert precision_closed > precision_open
 
 
 def test_rbpf_on_the_start_of_the_intel_log_beats_raw_odometry(intel_log: Path) -> None:

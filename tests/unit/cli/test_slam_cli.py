@@ -164,3 +164,18 @@ def test_runner_on_a_slice_of_the_intel_log(tmp_path: Path, intel_log: Path) -> 
     assert stats["scans"] == 25 and stats["beams"] == 180 and stats["resolution_m"] == 0.05
     rows = list(csv.DictReader((out / "trajectory.csv").open()))
     assert len(rows) == 25 and float(rows[0]["t"]) == pytest.approx(32.9068)
+
+
+def test_loop_closure_flag(tmp_path: Path) -> None:
+    log = tmp_path / "run.jsonl"
+    write_log(log, steps=40)
+    out = tmp_path / "closed"
+    assert run_cli([str(log), "--out", str(out), "--particles", "10", "--loop-closure"]) == 0
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["loop_closure"] is True and isinstance(stats["loops_closed"], int)
+    assert stats["map_seconds"] >= 0
+    with (out / "trajectory.csv").open() as stream:
+        assert len(list(csv.DictReader(stream))) == 40
+    assert run_cli([str(log), "--out", str(out), "--particles", "10"]) == 0
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["loop_closure"] is False and stats["loops_closed"] == 0

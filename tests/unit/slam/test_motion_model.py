@@ -67,3 +67,14 @@ def test_no_noise_means_exact_motion_and_angles_stay_wrapped() -> None:
     )
     assert (moved[:, 2] >= -math.pi).all() and (moved[:, 2] < math.pi).all()
     assert moved[0, 2] == pytest.approx(3.3 - 2 * math.pi)
+
+
+def test_covariance_matches_the_spread_of_samples_in_the_start_frame() -> None:
+    """The pose graph's odometry edges use the first-order covariance; with small noise it must
+    agree with the samples' covariance of (x, y, theta) relative to the start pose."""
+    model = OdometryMotionModel(0.02**2, 0.03**2, 0.02**2, 0.001**2)
+    delta = OdometryDelta(rot1=0.4, trans=0.3, rot2=-0.9)
+    n = 200_000
+    moved = model.sample(np.zeros((n, 3)), delta, np.random.default_rng(5))
+    sampled = np.cov(moved.T)
+    np.testing.assert_allclose(model.covariance(delta), sampled, rtol=0.05, atol=1e-7)
