@@ -125,10 +125,13 @@ def correlative_match(
     c, s = np.cos(thetas)[:, None], np.sin(thetas)[:, None]
     rx = c * points[:, 0] - s * points[:, 1]  # (T, P): the points turned by every theta
     ry = s * points[:, 0] + c * points[:, 1]
-    # (T, X, Y, P): every pose of the window, every point.
-    x = guess[0] + xy_offsets[None, :, None, None] + rx[:, None, None, :]
-    y = guess[1] + xy_offsets[None, None, :, None] + ry[:, None, None, :]
-    score = gain * field.log_likelihood(x, y).sum(axis=-1)  # (T, X, Y)
+    # (X, Y, P) per theta: every shift of the window, every point (one theta at a time, so
+    # that a wide window over a submap stays a few megabytes).
+    score = np.empty((thetas.size, xy_offsets.size, xy_offsets.size))
+    for t in range(thetas.size):
+        x = guess[0] + xy_offsets[:, None, None] + rx[t][None, None, :]
+        y = guess[1] + xy_offsets[None, :, None] + ry[t][None, None, :]
+        score[t] = gain * field.log_likelihood(x, y).sum(axis=-1)
     best = np.unravel_index(int(np.argmax(score)), score.shape)
     weight = np.exp(score - score[best])
     weight /= weight.sum()
