@@ -32,7 +32,7 @@ from backend.slam.correlative_matching import PointField, SearchWindow, correlat
 from backend.slam.geometry import SensorGeometry
 from backend.slam.motion_model import OdometryMotionModel, decompose
 from backend.slam.occupancy_mapping import beam_endpoints, returned_beams
-from backend.slam.pose import Pose
+from backend.slam.pose import Pose, compose_rows, relative_rows
 from backend.slam.pose_graph import PoseGraph, optimise
 
 WIDE_SEARCH = SearchWindow(
@@ -59,22 +59,6 @@ class LoopClosureSettings:
     odometry_floor_sd: tuple[float, float, float] = (0.001, 0.001, math.radians(0.1))
     sequential_weight: float = 4.0  # the filter's local motion against the encoders' noise
     max_nodes: int = 600  # keyframes beyond this: the dense solve grows with their cube
-
-
-def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Pose b in the frame of pose a (rows of (3,) arrays broadcast)."""
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    dtheta = np.mod(b[..., 2] - a[..., 2] + np.pi, 2.0 * np.pi) - np.pi
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, dtheta], axis=-1)
-
-
-def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    theta = np.mod(a[..., 2] + b[..., 2] + np.pi, 2.0 * np.pi) - np.pi
-    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
-    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
-    return np.stack([x, y, theta], axis=-1)
 
 
 def _place(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -121,7 +105,7 @@ class LoopCloser:
             return path.copy()
         nodes = optimise(nodes, graph)
         owner = np.arange(k) // stride  # every scan moves with the keyframe before it
-        return _compose(nodes[owner], _relative(path[keys][owner], path))
+        return compose_rows(nodes[owner], relative_rows(path[keys][owner], path))
 
     def _scan_points(self, ranges: np.ndarray) -> np.ndarray:
         """End points of the returned beams in the robot frame, ``(P, 2)``."""
@@ -143,7 +127,7 @@ class LoopCloser:
                 delta = decompose(Pose(*odometry[step]), Pose(*odometry[step + 1]))
                 covariance += self.motion.covariance(delta) + floor
             information = np.linalg.inv(covariance) * self.settings.sequential_weight
-            graph.add(n, n + 1, _relative(nodes[n], nodes[n + 1]), information)
+            graph.add(n, n + 1, relative_rows(nodes[n], nodes[n + 1]), information)
 
     def _add_loop_edges(
         self, graph: PoseGraph, nodes: np.ndarray, points: list[np.ndarray]
@@ -154,7 +138,7 @@ class LoopCloser:
         for first in range(0, nodes.shape[0], s.submap_scans):
             members = range(first, min(nodes.shape[0], first + s.submap_scans))
             local = np.concatenate(
-                [_place(_relative(nodes[first], nodes[m]), points[m]) for m in members]
+                [_place(relative_rows(nodes[first], nodes[m]), points[m]) for m in members]
             )
             centre = (
                 _place(nodes[first], local.mean(axis=0, keepdims=True))[0]
@@ -178,7 +162,7 @@ class LoopCloser:
                 first_a, local_a, _ = submaps[a]
                 if a not in fields:
                     fields[a] = PointField(local_a, s.resolution_m, s.sigma_m)
-                guess = _relative(nodes[first_a], nodes[first_b])
+                guess = relative_rows(nodes[first_a], nodes[first_b])
                 match = correlative_match(fields[a], local_b, guess, s.search, s.gain)
                 if match.overlap < s.min_overlap or match.at_edge:
                     continue

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 
 class Pose(NamedTuple):
     """A pose in the plane: position in metres, heading in radians counter-clockwise from +x."""
@@ -38,3 +40,20 @@ def relative(a: Pose, b: Pose) -> Pose:
     cos_a, sin_a = math.cos(a.theta), math.sin(a.theta)
     dx, dy = b.x - a.x, b.y - a.y
     return Pose(cos_a * dx + sin_a * dy, -sin_a * dx + cos_a * dy, wrap_angle(b.theta - a.theta))
+
+
+def compose_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`compose` for arrays of poses ``(..., 3)`` (rows broadcast against each other)."""
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    theta = np.mod(a[..., 2] + b[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+    return np.stack([x, y, theta], axis=-1)
+
+
+def relative_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`relative` for arrays of poses ``(..., 3)`` (rows broadcast against each other)."""
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    theta = np.mod(b[..., 2] - a[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, theta], axis=-1)

@@ -1,8 +1,9 @@
 import math
 
+import numpy as np
 import pytest
 
-from backend.slam.pose import Pose, compose, relative, wrap_angle
+from backend.slam.pose import Pose, compose, compose_rows, relative, relative_rows, wrap_angle
 
 
 @pytest.mark.parametrize(
@@ -34,3 +35,13 @@ def test_relative_inverts_compose() -> None:
     assert back.y == pytest.approx(b.y)
     assert wrap_angle(back.theta - b.theta) == pytest.approx(0.0)
     assert relative(a, a) == pytest.approx(Pose(0.0, 0.0, 0.0))
+
+
+def test_row_versions_agree_with_the_scalar_ones() -> None:
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    for i in range(5):
+        pa, pb = Pose(*a[i]), Pose(*b[i])
+        np.testing.assert_allclose(compose_rows(a, b)[i], tuple(compose(pa, pb)), atol=1e-12)
+        np.testing.assert_allclose(relative_rows(a, b)[i], tuple(relative(pa, pb)), atol=1e-12)
+    np.testing.assert_allclose(relative_rows(a[0], b)[3], tuple(relative(Pose(*a[0]), Pose(*b[3]))))
