@@ -71,8 +71,8 @@ def test_step_start_pause_reset(
     odometry = page.get_by_test_id("layer-odometry")
     expect(odometry).not_to_be_checked()
     assert dashboard.canvas_pixels("odometry") == 0
+    drawn = dashboard.hook("framesDrawn")  # read first: the redraw can come before the next call
     odometry.check()
-    drawn = dashboard.hook("framesDrawn")
     dashboard.wait_for(f"h.framesDrawn > {drawn}")
     assert dashboard.canvas_pixels("odometry") > 200
     screenshot("odometry")
