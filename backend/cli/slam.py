@@ -70,6 +70,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "submap matching) before writing the map and trajectory",
     )
     parser.add_argument(
+        "--walls",
+        choices=("square", "any"),
+        default=None,
+        help="square: the walls meet at right angles, so every straight wall in a scan fixes "
+        "the heading modulo 90 degrees (default for IR/ultrasonic); any: no assumption "
+        "(default for laser logs; use it for a maze with slanted or curved walls)",
+    )
+    parser.add_argument(
         "--angular-update",
         type=float,
         default=None,
@@ -99,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["min_turn_rad"] = args.angular_update
     if args.loop_closure:
         overrides["loop_closure"] = LoopClosureSettings()
+    if args.walls is not None:
+        overrides["rectilinear_walls"] = args.walls == "square"
     try:
         settings = SlamSettings.for_sensor(log.header.sensor, **overrides)
     except ValueError as error:
@@ -145,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         "map_seconds": round(map_seconds, 3),  # the final map, loop closure included
         "loop_closure": settings.loop_closure is not None,
         "loops_closed": engine.loops_closed,
+        "rectilinear_walls": settings.rectilinear_walls,
         "scans_per_second": round(scans / slam_seconds, 1) if slam_seconds > 0 else None,
         "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "map_memory_per_particle_bytes": round(engine.memory_bytes_per_particle()),

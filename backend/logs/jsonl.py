@@ -46,16 +46,19 @@ def header_line(header: LogHeader) -> str:
 
 
 def step_line(observation: Observation) -> str:
-    """One step of a log, without its newline; NaN (and infinite) ranges become ``null``."""
-    scan = [round(float(r), 6) if math.isfinite(r) else None for r in observation.ranges_m]
+    """One step of a log, without its newline; NaN (and infinite) ranges become ``null``.
+
+    Numbers are written in full (JSON's shortest round-trip form), so that replaying a log
+    repeats the run exactly: a micrometre of rounding can move a ray across a cell edge."""
+    scan = [float(r) if math.isfinite(r) else None for r in observation.ranges_m]
     record: dict[str, Any] = {
         "type": "step",
-        "t": round(observation.t, 6),
-        "odom": [round(float(v), 6) for v in observation.odom],
+        "t": float(observation.t),
+        "odom": [float(v) for v in observation.odom],
         "scan": scan,
     }
     if observation.truth is not None:
-        record["truth"] = [round(float(v), 6) for v in observation.truth]
+        record["truth"] = [float(v) for v in observation.truth]
     return json.dumps(record)
 
 

@@ -35,6 +35,11 @@ class SessionIn(BaseModel):
     particles: int = Field(100, description="particle count (bounded by the server)")
     policy: Literal["wall-follow", "teleop"] = "wall-follow"
     mode: Literal["rbpf", "single"] = "rbpf"
+    rectilinear_walls: bool | None = Field(
+        None,
+        description="the walls meet at right angles, so every straight wall fixes the heading "
+        "modulo 90 degrees; default: yes for IR and ultrasonic, no for lidar",
+    )
     sensor: Literal["ir", "ultrasonic", "lidar"] = "ir"
     seed: int = 1
     max_steps: int = Field(1000, description="the session finishes after this many scans")
@@ -107,6 +112,7 @@ async def create_session(request: Request, body: SessionIn) -> CreatedOut:
         log_id=body.log_id,
         particles=body.particles,
         mode=body.mode,
+        rectilinear_walls=body.rectilinear_walls,
         policy=body.policy,
         seed=body.seed,
         max_steps=body.max_steps,

@@ -68,6 +68,7 @@ class SessionConfig:
     log_id: str | None = None
     particles: int = 100
     mode: str = "rbpf"
+    rectilinear_walls: bool | None = None  # None: the sensor's default (SlamSettings.for_sensor)
     policy: str | None = "wall-follow"  # None for replay
     seed: int = 1
     max_steps: int = 1000
@@ -150,8 +151,13 @@ class Session:
         source = self._open_source()
         self.source = source
         sensor = source.link.sensor
+        walls = self.config.rectilinear_walls
         settings = SlamSettings.for_sensor(
-            sensor, particles=self.config.particles, mode=self.config.mode, seed=self.config.seed
+            sensor,
+            particles=self.config.particles,
+            mode=self.config.mode,
+            seed=self.config.seed,
+            **({} if walls is None else {"rectilinear_walls": walls}),
         )
         self.engine = SlamEngine(sensor, settings)
         if not hasattr(self, "view"):
@@ -404,7 +410,11 @@ class Session:
             # a replay of a simulator log reports the world it was recorded in, if known here
             world_id=self.config.world_id or self.source.world_id,
             log_id=self.config.log_id,
-            settings={**self.config.to_json(), "speed": self.speed},
+            settings={
+                **self.config.to_json(),
+                "speed": self.speed,
+                "rectilinear_walls": self.engine.settings.rectilinear_walls,  # in effect
+            },
             state=self.state,
             steps=self.steps,
             stats=_jsonable(self.stats()),

@@ -15,6 +15,8 @@ Read it in this order, like a textbook chapter (Thrun, Burgard, Fox,
     the end-point measurement model, vectorised over particles x beams (ch. 6.4);
 ``scan_matcher``
     GMapping's hill-climbing proposal, used for laser logs;
+``wall_directions``
+    walls at right angles: straight walls in a scan weigh the heading (Orthogonal SLAM);
 ``resampling``
     systematic resampling and the effective sample size (ch. 4.3);
 ``trajectory``

@@ -69,6 +69,7 @@ from backend.slam.resampling import (
 from backend.slam.scan_matcher import ScanMatcher
 from backend.slam.tile_map import TiledMaps, unpack_tile_keys
 from backend.slam.trajectory import AncestryTrajectories
+from backend.slam.wall_directions import WallDirections, wall_segments
 
 MODES = ("rbpf", "single")
 LASER_WORDS = ("lidar", "laser", "sick", "hokuyo", "urg", "flaser", "carmen")
@@ -94,9 +95,14 @@ class SlamSettings:
     # Measured on recorded wall-following runs (odometry increments against the truth, robust
     # spread): distance and turn angle are off by 2 %, heading by 0.047 rad per metre driven
     # (split over rot1 and rot2: 0.033 each), a turn on the spot moves the robot by < 0.1 mm.
-    # Matching these beat 3 % everywhere: mean ATE 3.24 -> 2.89 cm (24 runs).
-    alpha_rot_from_rot: float = 0.02**2
-    alpha_rot_from_trans: float = 0.033**2
+    # Matching these beat 3 % everywhere: mean ATE 3.24 -> 2.89 cm (24 runs). The heading terms
+    # are twice the measured ones: with the right-angle prior that costs nothing (16 runs per
+    # world: the same or 0.1 cm better) and keeps particles where the true heading is when a
+    # real robot slips more than the simulated one (7.5 % turn noise in the test room: at most
+    # 2.4 degrees off instead of 4.7, test_wall_directions). Without the prior the measured
+    # values did better (1.3x was 2.97 against 2.89 cm).
+    alpha_rot_from_rot: float = 0.04**2
+    alpha_rot_from_trans: float = 0.066**2
     alpha_trans_from_trans: float = 0.02**2
     alpha_trans_from_rot: float = 0.001**2
     # Likelihood field; sigma None means max(sensor noise, cell size). A gain below one tempers
@@ -140,6 +146,11 @@ class SlamSettings:
     # None: off (the live service, whose live map follows the particles). On the simulated
     # EV3 it took loops from 3.12 to 2.63 cm and office from 4.53 to 4.23 cm (slam_tuning.md).
     loop_closure: LoopClosureSettings | None = None
+    # Walls meet at right angles (wall_directions): each straight wall in a scan weighs the
+    # particles' headings, modulo 90 degrees, against their maps' dominant wall direction.
+    rectilinear_walls: bool = True
+    wall_gain: float = 1.0
+    wall_outlier_share: float = 0.1
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -174,6 +185,7 @@ class SlamSettings:
                 free_range_m=20.0,
                 scan_match_iterations=8,
                 no_return_evidence=False,  # "no return" is 50 m away: too long to sample
+                rectilinear_walls=False,
             )
         else:
             base = cls()
@@ -294,6 +306,9 @@ class SlamEngine:
         )
         self._free = TiledMaps(1, s.resolution_m, s.tile_size_cells, s.free_min_log_odds, 0.0)
         self._map_ids = np.arange(n) if self._rbpf else np.zeros(n, dtype=np.int64)
+        self._walls = (
+            WallDirections(n, s.wall_outlier_share, s.wall_gain) if s.rectilinear_walls else None
+        )
         self._poses = np.zeros((n, 3))
         self._weights = np.full(n, 1.0 / n)
         self._best = 0
@@ -372,6 +387,8 @@ class SlamEngine:
         self._free.add(np.array(0), fx, fy, self._mapper.log_odds_miss, cells_unique=True)
         if self._rbpf:
             self._hits.share(0)
+        if self._walls is not None:
+            self._walls.add(self._poses[:, 2], wall_segments(ranges, self.sensor))
         self._history.append(self._poses, None)
 
     def _filter_step(self, ranges: np.ndarray, delta: Any) -> bool:
@@ -385,6 +402,10 @@ class SlamEngine:
         log_likelihood = self._field.log_likelihood(
             self._hits, self._map_ids, self._poses, ranges, self.sensor
         )
+        if self._walls is not None:
+            walls = wall_segments(ranges, self.sensor)
+            log_likelihood += self._walls.log_likelihood(self._poses[:, 2], walls)
+            self._walls.add(self._poses[:, 2], walls)
         with np.errstate(divide="ignore"):  # a weight that underflowed to 0 stays 0
             prior = np.log(self._weights)
         self._weights = normalise_log_weights(prior + log_likelihood)
@@ -415,6 +436,8 @@ class SlamEngine:
             self._poses = self._poses[parents]
             if self._rbpf:
                 self._hits.reorder(parents)
+            if self._walls is not None:
+                self._walls.reorder(parents)
             self._weights = np.full(n, 1.0 / n)
             # The best particle always survives systematic resampling (its weight is ≥ 1/N).
             self._best = int(np.flatnonzero(parents == self._best)[0])

@@ -27,6 +27,7 @@ export interface SessionRequest {
   policy: Policy;
   max_steps: number;
   speed: number;
+  rectilinear_walls?: boolean;
   seed?: number;
   autostart?: boolean;
 }
@@ -42,6 +43,7 @@ export interface SessionInfo {
     policy?: Policy;
     speed?: number;
     max_steps?: number;
+    rectilinear_walls?: boolean;
     source?: "sim" | "log" | "ev3";
     ev3_host?: string | null;
     ev3_port?: number | null;
@@ -61,6 +63,7 @@ export interface LogSessionRequest {
   particles: number;
   max_steps: number;
   speed: number;
+  rectilinear_walls: boolean;
 }
 
 export type ControlAction = "start" | "pause" | "step" | "stop" | "reset";
@@ -74,6 +77,7 @@ export interface Ev3SessionRequest {
   policy: Policy;
   particles: number;
   max_steps: number;
+  rectilinear_walls: boolean;
 }
 
 /** GET /api/sessions/{id}/robot: what the brick reports (EV3 sessions only). */

@@ -11,7 +11,7 @@
  * `?bench=1` runs the drawing benchmark instead of the app (see bench.ts).
  */
 
-import { Api, ApiError, type Policy, type SessionInfo, type World } from "./api";
+import { Api, ApiError, type LogSessionRequest, type Policy, type SessionInfo, type World } from "./api";
 import { attachCanvasInput } from "./canvas_input";
 import { buttonStates, listenForKeys, type TeleopCommand } from "./controls";
 import { updateDownloads } from "./downloads";
@@ -61,6 +61,7 @@ interface RunSettings {
   particles: number;
   max_steps: number;
   speed: number;
+  rectilinear_walls: boolean;
 }
 
 class Dashboard {
@@ -92,6 +93,7 @@ class Dashboard {
     particles: byId<HTMLInputElement>("particles"),
     speed: byId<HTMLSelectElement>("speed"),
     maxSteps: byId<HTMLInputElement>("max-steps"),
+    squareWalls: byId<HTMLInputElement>("square-walls"),
   };
   private readonly sessionError = byTestId<HTMLElement>("session-error");
   private readonly link = byTestId<HTMLElement>("connection");
@@ -134,7 +136,8 @@ class Dashboard {
     this.buttons.pause.addEventListener("click", () => void this.control("pause"));
     this.buttons.reset.addEventListener("click", () => void this.control("reset"));
     this.fields.speed.addEventListener("change", () => void this.changeSpeed());
-    for (const field of [this.fields.policy, this.fields.particles, this.fields.maxSteps]) {
+    const runSettings = [this.fields.policy, this.fields.particles, this.fields.maxSteps, this.fields.squareWalls];
+    for (const field of runSettings) {
       field.addEventListener("input", () => this.updateButtons()); // other settings: a new run
     }
     byId("fit").addEventListener("click", () => this.renderer.fit());
@@ -224,12 +227,13 @@ class Dashboard {
 
   // ----------------------------------------------------------------- sessions
 
-  /** The Run panel's particles, step limit and speed, which every kind of session takes. */
-  private runFields(): { particles: number; max_steps: number; speed: number } {
+  /** The Run panel's particles, step limit, speed and wall prior, which every kind of session takes. */
+  private runFields(): { particles: number; max_steps: number; speed: number; rectilinear_walls: boolean } {
     return {
       particles: Math.round(Number(this.fields.particles.value) || 100),
       max_steps: Math.round(Number(this.fields.maxSteps.value) || 1000),
       speed: Number(this.fields.speed.value) || 0,
+      rectilinear_walls: this.fields.squareWalls.checked,
     };
   }
 
@@ -252,7 +256,8 @@ class Dashboard {
       s.world_id === wanted.world_id &&
       s.policy === wanted.policy &&
       s.particles === wanted.particles &&
-      s.max_steps === wanted.max_steps
+      s.max_steps === wanted.max_steps &&
+      s.rectilinear_walls === wanted.rectilinear_walls
     );
   }
 
@@ -282,7 +287,8 @@ class Dashboard {
 
   /** Replay an uploaded log as a new session with the Run panel's settings, and start it. */
   private async replayLog(logId: string): Promise<void> {
-    const { id } = await this.api.createSession({ source: "log", log_id: logId, ...this.runFields() });
+    const request: LogSessionRequest = { source: "log", log_id: logId, ...this.runFields() };
+    const { id } = await this.api.createSession(request);
     const info = await this.api.getSession(id);
     const world = info.world_id ? this.worlds.worlds.find((w) => w.id === info.world_id) : undefined;
     if (world) this.worlds.select(world); // a simulator log: show its world under the map
@@ -293,13 +299,14 @@ class Dashboard {
 
   /** Create a session that drives a real EV3 with the Run panel's policy, and show it. */
   private async connectEv3(target: { host: string; port: number; token: string }): Promise<string> {
-    const { particles, max_steps } = this.runFields();
+    const { particles, max_steps, rectilinear_walls } = this.runFields();
     const { id } = await this.api.createSession({
       source: "ev3",
       ...target,
       policy: (this.fields.policy.value as Policy) ?? "teleop",
       particles,
       max_steps,
+      rectilinear_walls,
     });
     this.attach(await this.api.getSession(id));
     return id;
@@ -366,6 +373,7 @@ class Dashboard {
       particles: Number(info.settings.particles ?? 0),
       max_steps: Number(info.settings.max_steps ?? 0),
       speed: Number(info.settings.speed ?? 0),
+      rectilinear_walls: info.settings.rectilinear_walls !== false,
     };
     this.model.reset(info.id);
     this.renderer.view.userMoved = false;

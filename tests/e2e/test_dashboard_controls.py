@@ -76,4 +76,16 @@ def test_step_start_pause_reset(
     dashboard.wait_for(f"h.framesDrawn > {drawn}")
     assert dashboard.canvas_pixels("odometry") > 200
     screenshot("odometry")
+
+    # The wall prior is a run setting: switching it off makes the next start a new session.
+    finished = dashboard.hook("sessionId")
+    page.get_by_test_id("square-walls").uncheck()
+    expect(start).to_have_text("New run")
+    start.click()
+    dashboard.wait_for(f"h.sessionId !== '{finished}'")
+    settings = page.evaluate(
+        "id => fetch('/api/sessions/' + id).then(r => r.json()).then(s => s.settings)",
+        dashboard.hook("sessionId"),
+    )
+    assert settings["rectilinear_walls"] is False
     assert page_errors == []

@@ -46,7 +46,10 @@ def test_rbpf_maps_the_labyrinth_better_than_dead_reckoning() -> None:
 def test_loop_closure_repairs_a_loop_the_filter_missed() -> None:
     """In the loops world, recording seed 4, the robot is back near its start with more drift
     than the particles span; loop closure finds the place again, and both the path and the
-    rebuilt map (its trajectory is the closed one) improve."""
+    rebuilt map (its trajectory is the closed one) improve. Without the right-angle prior
+    (as for a maze with slanted walls; with it the filter keeps its heading and closes this
+    loop by itself, 2.3 cm instead of 6) and with the heading noise as measured (without the
+    prior, the defaults' doubled heading noise is worse than the measured one)."""
     sensor, observations, world = bench.record_sim_run(
         BUNDLED_WORLDS_DIR / "loops.yaml", steps=300, seed=4
     )
@@ -57,6 +60,9 @@ def test_loop_closure_repairs_a_loop_the_filter_missed() -> None:
         settings = replace(
             SlamSettings.for_sensor(sensor),
             seed=4,
+            rectilinear_walls=False,
+            alpha_rot_from_rot=0.02**2,
+            alpha_rot_from_trans=0.033**2,
             loop_closure=LoopClosureSettings() if closing else None,
         )
         result = bench.run_engine(sensor, settings, observations)

@@ -179,3 +179,13 @@ def test_loop_closure_flag(tmp_path: Path) -> None:
     assert run_cli([str(log), "--out", str(out), "--particles", "10"]) == 0
     stats = json.loads((out / "stats.json").read_text())
     assert stats["loop_closure"] is False and stats["loops_closed"] == 0
+
+
+def test_walls_flag_switches_the_right_angle_prior(tmp_path: Path) -> None:
+    log = tmp_path / "run.jsonl"
+    write_log(log, steps=20)
+    out = tmp_path / "map"
+    assert run_cli([str(log), "--out", str(out), "--particles", "10"]) == 0
+    assert json.loads((out / "stats.json").read_text())["rectilinear_walls"] is True  # IR
+    assert run_cli([str(log), "--out", str(out), "--particles", "10", "--walls", "any"]) == 0
+    assert json.loads((out / "stats.json").read_text())["rectilinear_walls"] is False

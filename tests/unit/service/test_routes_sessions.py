@@ -49,11 +49,21 @@ def test_create_list_get_and_delete(client: TestClient) -> None:
     info = client.get(f"/api/sessions/{session_id}").json()
     assert info["state"] == "created" and info["steps"] == 0 and info["live"] is True
     assert info["settings"]["particles"] == 10 and info["settings"]["seed"] == 7
+    assert info["settings"]["rectilinear_walls"] is True  # the IR default
     assert info["websocket_url"] == f"/ws/sessions/{session_id}"
     assert [s["id"] for s in client.get("/api/sessions").json()] == [session_id]
     assert client.delete(f"/api/sessions/{session_id}").status_code == 204
     assert client.get(f"/api/sessions/{session_id}").status_code == 404
     assert client.get("/api/sessions").json() == []
+
+
+def test_the_right_angle_prior_follows_the_request_or_the_sensor(client: TestClient) -> None:
+    slanted = create(client, rectilinear_walls=False)
+    assert client.get(f"/api/sessions/{slanted}").json()["settings"]["rectilinear_walls"] is False
+    lidar = create(client, sensor="lidar")
+    assert client.get(f"/api/sessions/{lidar}").json()["settings"]["rectilinear_walls"] is False
+    squared = create(client, sensor="lidar", rectilinear_walls=True)
+    assert client.get(f"/api/sessions/{squared}").json()["settings"]["rectilinear_walls"] is True
 
 
 def test_run_to_the_step_limit(client: TestClient) -> None:

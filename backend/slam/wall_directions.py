@@ -1,0 +1,202 @@
+"""Walls at right angles: the heading from the directions of the walls a scan sees.
+
+A 36-beam IR scan fixes the robot's heading to about 1-2 degrees against the map,
+no better than the encoders do over a quarter turn, so heading errors pile up from
+turn to turn until the robot comes back to a place it has mapped (docs/slam_tuning.md).
+But the walls of a room, and of every maze built of boards or bricks, meet at right
+angles (the "Manhattan world"; Harati and Siegwart's Orthogonal SLAM, 2007, uses it
+for robots with few, short beams). Then every straight wall in a scan says what the
+heading is, modulo 90 degrees, against walls seen long ago and far away, and the
+heading error stays bounded instead of growing.
+
+1. :func:`wall_segments` splits a scan's end points, in beam order, into runs of
+   neighbours, splits each run where it bends, and fits a line to each piece, with
+   the standard deviation of the line's angle.
+2. :class:`WallDirections` keeps, for every particle, the dominant wall direction of
+   its own map: a sum of unit vectors at four times each wall's map-frame angle (four
+   times, so that walls at 0, 90, 180 and 270 degrees all add up).
+3. A particle's weight is multiplied by how well the walls in the new scan, turned by
+   its heading, line up with its dominant direction: a von Mises density in four times
+   the angle, mixed with a flat outlier term so that a wall at an odd angle (a
+   diagonal board, a chair leg) costs a bounded amount and is not averaged in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from backend.slam.geometry import SensorGeometry
+from backend.slam.occupancy_mapping import beam_endpoints, returned_beams
+
+
+@dataclass(frozen=True)
+class WallSegments:
+    """Straight pieces of wall in one scan, in the robot frame."""
+
+    angle_rad: np.ndarray  # (S,) direction of each line, in [0, pi)
+    angle_sd_rad: np.ndarray  # (S,) standard deviation of that direction
+
+    def __len__(self) -> int:
+        return int(self.angle_rad.size)
+
+
+@dataclass(frozen=True)
+class SegmentSettings:
+    """How a scan is cut into straight walls; defaults for the EV3's IR turret at 1 cm."""
+
+    max_gap_m: float = 0.2  # neighbouring end points further apart belong to different walls
+    split_m: float = 0.025  # a run bends where a point is further than this from its chord
+    min_points: int = 4
+    min_length_m: float = 0.15
+    min_angle_sd_rad: float = math.radians(0.5)  # never trust a fitted angle beyond this
+
+
+def wall_segments(
+    ranges_m: np.ndarray, sensor: SensorGeometry, settings: SegmentSettings | None = None
+) -> WallSegments:
+    """Fit straight walls to a scan: runs of neighbouring returns, split where they bend."""
+    s = settings if settings is not None else SegmentSettings()
+    ranges_m = np.asarray(ranges_m, dtype=np.float64)
+    angles = np.asarray(sensor.beam_angles_rad, dtype=np.float64)
+    order = np.argsort(np.mod(angles, 2 * math.pi))
+    hit = returned_beams(ranges_m, sensor)[order]
+    ex, ey = beam_endpoints(np.zeros((1, 3)), sensor, ranges_m[order], angles[order])
+    points = np.column_stack([ex[0], ey[0]])
+    found_angle: list[float] = []
+    found_sd: list[float] = []
+    for run in _runs(points, hit, _wraps_around(angles[order]), s.max_gap_m):
+        for piece in _split(points[run], s.split_m):
+            fitted = _fit_line(piece, sensor.noise_sd_m, s)
+            if fitted is not None:
+                found_angle.append(fitted[0])
+                found_sd.append(fitted[1])
+    return WallSegments(np.array(found_angle), np.array(found_sd))
+
+
+def _wraps_around(sorted_angles: np.ndarray) -> bool:
+    """Whether the last beam is the first one's neighbour (a full turn of evenly spaced beams)."""
+    if sorted_angles.size < 3:
+        return False
+    steps = np.diff(sorted_angles)
+    closing = sorted_angles[0] + 2 * math.pi - sorted_angles[-1]
+    return bool(closing <= 1.5 * float(np.median(steps)))
+
+
+def _runs(points: np.ndarray, hit: np.ndarray, wraps: bool, max_gap_m: float) -> list[np.ndarray]:
+    """Index arrays of consecutive returned beams whose end points are close neighbours."""
+    n = len(points)
+    linked = np.zeros(n, dtype=bool)  # linked[i]: beam i and beam i + 1 are on one wall
+    nxt = np.roll(np.arange(n), -1)
+    gap = np.hypot(*(points[nxt] - points).T)
+    linked[:] = hit & hit[nxt] & (gap <= max_gap_m)
+    if not wraps:
+        linked[-1] = False
+    if linked.all():
+        return [np.arange(n)]
+    # Start at a break so that a run across the wrap-around stays whole.
+    start = int(np.flatnonzero(~linked)[0]) + 1
+    runs: list[np.ndarray] = []
+    current: list[int] = []
+    for k in range(n):
+        i = (start + k) % n
+        if not hit[i]:
+            continue
+        current.append(i)
+        if not linked[i]:
+            runs.append(np.array(current))
+            current = []
+    if current:
+        runs.append(np.array(current))
+    return runs
+
+
+def _split(points: np.ndarray, split_m: float) -> list[np.ndarray]:
+    """Split-and-merge's split: cut at the point furthest from the chord while it is too far."""
+    if len(points) < 3:
+        return [points]
+    chord = points[-1] - points[0]
+    length = math.hypot(*chord)
+    if length == 0.0:
+        return [points]
+    normal = np.array([-chord[1], chord[0]]) / length
+    distance = np.abs((points - points[0]) @ normal)
+    worst = int(np.argmax(distance))
+    if distance[worst] <= split_m or worst in (0, len(points) - 1):
+        return [points]
+    return _split(points[: worst + 1], split_m) + _split(points[worst:], split_m)
+
+
+def _fit_line(
+    points: np.ndarray, noise_sd_m: float, s: SegmentSettings
+) -> tuple[float, float] | None:
+    """Total least squares line: its direction in [0, pi) and that direction's standard
+    deviation, from the spread of the points along it and the larger of the residual and
+    the sensor noise; None when the piece is too short to be a wall."""
+    if len(points) < s.min_points:
+        return None
+    centred = points - points.mean(axis=0)
+    values, vectors = np.linalg.eigh(centred.T @ centred)
+    direction = vectors[:, 1]
+    along = centred @ direction
+    if float(along.max() - along.min()) < s.min_length_m:
+        return None
+    residual_sd = math.sqrt(max(float(values[0]), 0.0) / max(len(points) - 2, 1))
+    sd_m = max(residual_sd, noise_sd_m)
+    angle_sd = max(sd_m / math.sqrt(float(along @ along)), s.min_angle_sd_rad)
+    return float(np.mod(math.atan2(direction[1], direction[0]), math.pi)), angle_sd
+
+
+class WallDirections:
+    """Each particle's dominant wall direction, and the weight of a scan's walls against it.
+
+    ``outlier_share`` is the density, relative to a perfect fit's, of a wall that follows
+    no right angle; ``gain`` tempers the product over a scan's walls as the likelihood
+    field's gain does over its beams."""
+
+    def __init__(self, particles: int, outlier_share: float = 0.1, gain: float = 1.0) -> None:
+        self._sum = np.zeros(particles, dtype=np.complex128)
+        self.outlier_share = outlier_share
+        self.gain = gain
+
+    def log_likelihood(self, headings_rad: np.ndarray, walls: WallSegments) -> np.ndarray:
+        """Log weight factor ``(N,)`` of the scan's walls for particles at ``headings_rad``;
+        zero for a particle whose map has no direction yet."""
+        if not len(walls):
+            return np.zeros(len(self._sum))
+        mismatch = self._mismatch4(headings_rad, walls)
+        inlier = np.exp((np.cos(mismatch) - 1.0) / (16.0 * walls.angle_sd_rad**2))
+        mixed = np.log(self.outlier_share + (1.0 - self.outlier_share) * inlier)
+        known = np.abs(self._sum) > 0.0
+        return self.gain * np.where(known, mixed.sum(axis=1), 0.0)
+
+    def add(self, headings_rad: np.ndarray, walls: WallSegments) -> None:
+        """Put the scan's walls into each particle's map direction, weighted by their
+        precision and by the chance that they do follow the right angles."""
+        if not len(walls):
+            return
+        quadrupled = 4.0 * (headings_rad[:, None] + walls.angle_rad[None, :])
+        precision = 1.0 / walls.angle_sd_rad**2
+        known = np.abs(self._sum) > 0.0
+        inlier = np.ones((len(self._sum), len(walls)))
+        if known.any():
+            mismatch = self._mismatch4(headings_rad, walls)
+            fit = np.exp((np.cos(mismatch) - 1.0) / (16.0 * walls.angle_sd_rad**2))
+            chance = fit / (fit + self.outlier_share)
+            inlier = np.where(known[:, None], chance, 1.0)
+        self._sum += (inlier * precision * np.exp(1j * quadrupled)).sum(axis=1)
+
+    def reorder(self, parents: np.ndarray) -> None:
+        self._sum = self._sum[parents]
+
+    def dominant_rad(self) -> np.ndarray:
+        """Each particle's walls' angle off its map axes, in (-pi/4, pi/4] (NaN before it has
+        seen a wall)."""
+        return np.where(np.abs(self._sum) > 0.0, np.angle(self._sum) / 4.0, np.nan)
+
+    def _mismatch4(self, headings_rad: np.ndarray, walls: WallSegments) -> np.ndarray:
+        """Four times each wall's angle off the particle's direction, wrapped: ``(N, S)``."""
+        quadrupled = 4.0 * (headings_rad[:, None] + walls.angle_rad[None, :])
+        return np.angle(np.exp(1j * (quadrupled - np.angle(self._sum)[:, None])))
