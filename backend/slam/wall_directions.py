@@ -88,10 +88,9 @@ def _wraps_around(sorted_angles: np.ndarray) -> bool:
 def _runs(points: np.ndarray, hit: np.ndarray, wraps: bool, max_gap_m: float) -> list[np.ndarray]:
     """Index arrays of consecutive returned beams whose end points are close neighbours."""
     n = len(points)
-    linked = np.zeros(n, dtype=bool)  # linked[i]: beam i and beam i + 1 are on one wall
     nxt = np.roll(np.arange(n), -1)
     gap = np.hypot(*(points[nxt] - points).T)
-    linked[:] = hit & hit[nxt] & (gap <= max_gap_m)
+    linked = hit & hit[nxt] & (gap <= max_gap_m)  # beam i and beam i + 1 are on one wall
     if not wraps:
         linked[-1] = False
     if linked.all():
