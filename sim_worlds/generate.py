@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
+from PIL import Image, ImageDraw
 
 RESOLUTION_M = 0.01  # 1 px = 1 cm: EV3 scale
 WALL_PX = 3  # every wall is 3 cm thick, including the outer border
@@ -198,10 +198,39 @@ def office() -> Drawn:
     return Drawn("office", pixels, (x, y, 0.0))
 
 
+def hexagon() -> Drawn:
+    """A hexagonal hall, 2.6 m across, with three boards reaching in from its walls and a
+    pillar: no two walls at right angles except by chance, the case the right-angle prior
+    (backend/slam/wall_directions.py) has to notice and switch itself off for."""
+    size = 270
+    image = Image.new("L", (size, size), WALL)
+    draw = ImageDraw.Draw(image)
+    centre, radius = size / 2, 130.0
+    corners = [
+        (
+            centre + radius * math.cos(math.radians(60 * k)),
+            centre + radius * math.sin(math.radians(60 * k)),
+        )
+        for k in range(6)
+    ]
+    draw.polygon(corners, fill=FREE)
+    draw.line([*corners, corners[0]], fill=WALL, width=WALL_PX)
+    for k in (0, 2, 4):  # boards from the middle of every other wall, 75 cm long
+        a = math.radians(60 * k + 30)
+        inner, outer = radius * math.cos(math.radians(30)), radius * math.cos(math.radians(30)) - 75
+        start = (centre + inner * math.cos(a), centre + inner * math.sin(a))
+        end = (centre + outer * math.cos(a + 0.35), centre + outer * math.sin(a + 0.35))
+        draw.line([start, end], fill=WALL, width=WALL_PX)
+    draw.ellipse((centre - 8, centre - 8, centre + 8, centre + 8), fill=WALL)  # a round pillar
+    pixels = np.array(image, dtype=np.uint8)
+    x, y = to_world(pixels, centre - 60, centre + 45)
+    return Drawn("hexagon", pixels, (x, y, math.pi / 2))
+
+
 def all_worlds() -> list[Drawn]:
     """Every bundled world, drawn from one seeded generator in a fixed order."""
     rng = np.random.default_rng(SEED)
-    return [arena(), labyrinth(rng), loops(rng), office()]
+    return [arena(), labyrinth(rng), loops(rng), office(), hexagon()]
 
 
 # --- output -------------------------------------------------------------------------------------

@@ -269,7 +269,7 @@ def map_coverage(
 
 
 def sim_section(quick: bool) -> list[str]:
-    worlds = ["labyrinth"] if quick else ["arena", "labyrinth", "loops", "office"]
+    worlds = ["labyrinth"] if quick else ["arena", "labyrinth", "loops", "office", "hexagon"]
     seeds = [1] if quick else [1, 2, 3]
     # The filter's own random seed moves the result about as much as a change of settings
     # does, so the full run filters every recording twice (seeds s and s + 10).

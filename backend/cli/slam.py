@@ -156,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
         "loop_closure": settings.loop_closure is not None,
         "loops_closed": engine.loops_closed,
         "rectilinear_walls": settings.rectilinear_walls,
+        "right_angle_confidence": engine.right_angle_confidence,
         "scans_per_second": round(scans / slam_seconds, 1) if slam_seconds > 0 else None,
         "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "map_memory_per_particle_bytes": round(engine.memory_bytes_per_particle()),

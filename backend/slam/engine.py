@@ -598,6 +598,12 @@ class SlamEngine:
         """Loop-closure edges found for the last final path (0 when loop closure is off)."""
         return self._loop_closer.loops_closed if self._loop_closer is not None else 0
 
+    @property
+    def right_angle_confidence(self) -> float | None:
+        """How far the map's walls have borne out the right-angle prior, 0 (it has switched
+        itself off) to 1 (it weighs in full); None when the prior is off in the settings."""
+        return self._walls.confidence() if self._walls is not None else None
+
     def best_map(self, rebuild: bool = True) -> OccupancyGrid:
         """The best particle's map as a dense grid, with its trajectory.
 

@@ -155,8 +155,21 @@ class WallDirections:
     no right angle; ``gain`` tempers the product over a scan's walls as the likelihood
     field's gain does over its beams."""
 
+    SQUARE_SHARE_OFF = 0.25
+    """Share of walls that fit the right angles below which the prior is switched off (the
+    bundled mazes: 0.75; a room with slanted inner walls: 0.39; an octagon: 0.14-0.20)."""
+    SQUARE_SHARE_FULL = 0.45
+    """... and above which it weighs in full; in between it is scaled linearly."""
+    PRIOR_WALLS = 5.0
+    PRIOR_SHARE = 0.75
+    """Benefit of the doubt: a new map counts as having seen PRIOR_WALLS walls, this share of
+    them square, so that the first few odd walls do not switch the prior off."""
+
     def __init__(self, particles: int, outlier_share: float = 0.1, gain: float = 1.0) -> None:
         self._sum = np.zeros(particles, dtype=np.complex128)
+        # How many walls each map has weighed, and how many of them fitted the right angles.
+        self._seen = np.zeros(particles)
+        self._square = np.zeros(particles)
         self.outlier_share = outlier_share
         self.gain = gain
 
@@ -165,11 +178,21 @@ class WallDirections:
         zero for a particle whose map has no direction yet."""
         if not len(walls):
             return np.zeros(len(self._sum))
-        mismatch = self._mismatch4(headings_rad, walls)
-        inlier = np.exp((np.cos(mismatch) - 1.0) / (16.0 * walls.angle_sd_rad**2))
-        mixed = np.log(self.outlier_share + (1.0 - self.outlier_share) * inlier)
+        fit = self._fit(headings_rad, walls)
+        mixed = np.log(self.outlier_share + (1.0 - self.outlier_share) * fit).sum(axis=1)
         known = np.abs(self._sum) > 0.0
-        return self.gain * np.where(known, mixed.sum(axis=1), 0.0)
+        return self.gain * self.confidence() * np.where(known, mixed, 0.0)
+
+    def confidence(self) -> float:
+        """How far the maps' walls bear out the right angles, from 0 (not at all: the prior is
+        off) to 1: the share of their walls that fitted, with PRIOR_WALLS in favour. One value
+        for all particles, so that their weights stay comparable (a particle whose prior
+        counted less would otherwise be favoured for it)."""
+        share = (float(self._square.mean()) + self.PRIOR_WALLS * self.PRIOR_SHARE) / (
+            float(self._seen.mean()) + self.PRIOR_WALLS
+        )
+        ramp = (share - self.SQUARE_SHARE_OFF) / (self.SQUARE_SHARE_FULL - self.SQUARE_SHARE_OFF)
+        return min(1.0, max(0.0, ramp))
 
     def add(self, headings_rad: np.ndarray, walls: WallSegments) -> None:
         """Put the scan's walls into each particle's map direction, weighted by their
@@ -179,23 +202,39 @@ class WallDirections:
         quadrupled = 4.0 * (headings_rad[:, None] + walls.angle_rad[None, :])
         precision = 1.0 / walls.angle_sd_rad**2
         known = np.abs(self._sum) > 0.0
-        inlier = np.ones((len(self._sum), len(walls)))
-        if known.any():
-            mismatch = self._mismatch4(headings_rad, walls)
-            fit = np.exp((np.cos(mismatch) - 1.0) / (16.0 * walls.angle_sd_rad**2))
-            chance = fit / (fit + self.outlier_share)
-            inlier = np.where(known[:, None], chance, 1.0)
-        self._sum += (inlier * precision * np.exp(1j * quadrupled)).sum(axis=1)
+        fit = self._fit(headings_rad, walls)
+        chance = np.where(
+            known[:, None], fit / (fit + self.outlier_share), self._consensus(walls)[None, :]
+        )
+        self._sum += (chance * precision * np.exp(1j * quadrupled)).sum(axis=1)
+        # The first walls set the direction: only later ones say whether the map is square.
+        self._seen += np.where(known, len(walls), 0)
+        self._square += np.where(known, chance.sum(axis=1), 0.0)
 
     def reorder(self, parents: np.ndarray) -> None:
         self._sum = self._sum[parents]
+        self._seen = self._seen[parents]
+        self._square = self._square[parents]
 
     def dominant_rad(self) -> np.ndarray:
         """Each particle's walls' angle off its map axes, in (-pi/4, pi/4] (NaN before it has
         seen a wall)."""
         return np.where(np.abs(self._sum) > 0.0, np.angle(self._sum) / 4.0, np.nan)
 
-    def _mismatch4(self, headings_rad: np.ndarray, walls: WallSegments) -> np.ndarray:
-        """Four times each wall's angle off the particle's direction, wrapped: ``(N, S)``."""
+    def _fit(self, headings_rad: np.ndarray, walls: WallSegments) -> np.ndarray:
+        """How well each wall fits each particle's direction, ``(N, S)`` in (0, 1]: a von Mises
+        density in four times the mismatch, 1 for a perfect fit (``exp(-d^2 / 2 sd^2)`` for a
+        small mismatch ``d``)."""
         quadrupled = 4.0 * (headings_rad[:, None] + walls.angle_rad[None, :])
-        return np.angle(np.exp(1j * (quadrupled - np.angle(self._sum)[:, None])))
+        mismatch = np.angle(np.exp(1j * (quadrupled - np.angle(self._sum)[:, None])))
+        return np.exp((np.cos(mismatch) - 1.0) / (16.0 * walls.angle_sd_rad**2))
+
+    def _consensus(self, walls: WallSegments) -> np.ndarray:
+        """For a map's first walls: the chance ``(S,)`` that each follows the direction most
+        of them agree on (each wall tried as that direction, the best-supported one kept), so
+        that one odd wall in the first scan does not set the direction askew."""
+        quadrupled = 4.0 * walls.angle_rad
+        variance = walls.angle_sd_rad[:, None] ** 2 + walls.angle_sd_rad[None, :] ** 2
+        fit = np.exp((np.cos(quadrupled[:, None] - quadrupled[None, :]) - 1.0) / (16.0 * variance))
+        best = int(np.argmax((fit / walls.angle_sd_rad[None, :] ** 2).sum(axis=1)))
+        return fit[best] / (fit[best] + self.outlier_share)

@@ -346,6 +346,7 @@ class Dashboard {
   private async guard(work: () => Promise<void>): Promise<void> {
     if (this.busy) return;
     this.busy = true;
+    this.updateButtons(); // disabled while a request is out: a click then would be dropped
     this.showSessionError(null);
     try {
       await work();

@@ -29,6 +29,7 @@ from playwright.sync_api import (
     ViewportSize,
     sync_playwright,
 )
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 from backend.service.app import FRONTEND_DIST, create_app
 
@@ -207,11 +208,21 @@ class Dashboard:
         self.page.select_option("#speed", speed)
 
     def wait_for(self, expression: str, timeout_ms: float = 15_000) -> None:
-        """Wait until a JavaScript expression over ``h`` (the debug hook) is true."""
-        self.page.wait_for_function(
-            f"() => {{ const h = window.__ev3slam; return Boolean({expression}); }}",
-            timeout=timeout_ms,
-        )
+        """Wait until a JavaScript expression over ``h`` (the debug hook) is true; on a timeout
+        the error shows what the hook said, and the page's session error if any."""
+        try:
+            self.page.wait_for_function(
+                f"() => {{ const h = window.__ev3slam; return Boolean({expression}); }}",
+                timeout=timeout_ms,
+            )
+        except PlaywrightTimeoutError as error:
+            seen = self.page.evaluate(
+                "() => { const h = window.__ev3slam; return {state: h.state, step: h.step,"
+                " sessionId: h.sessionId, framesReceived: h.framesReceived,"
+                " sessionError: document.querySelector('[data-testid=session-error]')"
+                "?.textContent} }"
+            )
+            raise AssertionError(f"never true: {expression}; the hook says {seen}") from error
 
     def canvas_pixels(self, kind: str = "dark") -> int:
         """Map canvas pixels of one colour, outside the scale bar in the lower-left corner.

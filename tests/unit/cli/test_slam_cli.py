@@ -186,6 +186,9 @@ def test_walls_flag_switches_the_right_angle_prior(tmp_path: Path) -> None:
     write_log(log, steps=20)
     out = tmp_path / "map"
     assert run_cli([str(log), "--out", str(out), "--particles", "10"]) == 0
-    assert json.loads((out / "stats.json").read_text())["rectilinear_walls"] is True  # IR
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["rectilinear_walls"] is True  # the IR default
+    assert 0.0 <= stats["right_angle_confidence"] <= 1.0
     assert run_cli([str(log), "--out", str(out), "--particles", "10", "--walls", "any"]) == 0
-    assert json.loads((out / "stats.json").read_text())["rectilinear_walls"] is False
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["rectilinear_walls"] is False and stats["right_angle_confidence"] is None

@@ -38,6 +38,7 @@ BUNDLED = {
     "labyrinth": (243, 195),
     "loops": (306, 306),
     "office": (400, 300),
+    "hexagon": (270, 270),
 }
 
 

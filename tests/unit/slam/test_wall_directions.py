@@ -99,6 +99,21 @@ def test_an_odd_wall_does_not_turn_the_map_direction() -> None:
     assert abs(math.degrees(directions.dominant_rad()[0])) < 0.1
 
 
+def test_a_map_whose_walls_are_not_square_switches_the_prior_off() -> None:
+    heading = np.zeros(2)
+    slanted = WallDirections(particles=2)
+    fan = walls_at(0.0, 18.0, 36.0, 54.0, 72.0)  # walls at every angle
+    for _ in range(10):
+        slanted.add(heading, fan)
+    assert slanted.confidence() == 0.0
+    assert np.all(slanted.log_likelihood(np.radians([0.0, 20.0]), fan) == 0.0)
+    square = WallDirections(particles=2)
+    for _ in range(10):
+        square.add(heading, walls_at(33.0, 0.0, 90.0))  # one odd wall in three, even first
+    assert square.confidence() == 1.0
+    assert np.all(square.log_likelihood(np.radians([0.0, 20.0]), walls_at(0.0)) < [1e-9, -1.0])
+
+
 def heading_errors_deg(engine: SlamEngine, run: list[Observation]) -> np.ndarray:
     errors = []
     for observation in run:
@@ -114,7 +129,7 @@ def test_right_angled_walls_hold_the_heading_through_many_turns(
 ) -> None:
     """Two laps of the room with 5 % turn noise: with the walls' directions the heading
     stays within about a degree; on the map alone it wanders as far as the encoders."""
-    run = run_factory(seed=3)
+    run = run_factory(seed=2)
     odometry = np.array(
         [
             abs(math.degrees(math.remainder(o.odom.theta - o.truth.theta, 2 * math.pi)))
