@@ -299,6 +299,7 @@ class Session:
             "particles": self.config.particles,
             "robot_time_s": self.last_t,
             "known_area_m2": known_m2,
+            "right_angle_confidence": self.engine.right_angle_confidence,  # None: prior off
         }
         connected = getattr(self.source.link, "connected", None)
         if isinstance(connected, bool):  # a real robot: is it there right now?

@@ -59,6 +59,8 @@ export interface Stats {
   position_error_m?: number | null;
   coverage?: number | null;
   bumps?: number | null;
+  /** The right-angle prior: null when off in the settings, else how far it weighs in (0…1). */
+  right_angle_confidence?: number | null;
   /** EV3 sessions: whether the link to the brick is up, and why not. */
   link_connected?: boolean | null;
   link_error?: string | null;

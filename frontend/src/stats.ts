@@ -11,6 +11,7 @@ export interface StatsText {
   area: string;
   time: string;
   bumps: string;
+  rightAngles: string;
   /** 0…1 towards the step limit. */
   progress: number;
 }
@@ -36,8 +37,19 @@ export function formatStats(stats: Stats, maxSteps: number | null, step: number 
     area: finite(stats.known_area_m2) ? `${stats.known_area_m2.toFixed(2)} m²` : DASH,
     time: finite(stats.robot_time_s) ? formatDuration(stats.robot_time_s) : DASH,
     bumps: finite(stats.bumps) ? String(stats.bumps) : DASH,
+    rightAngles: describeRightAngles(stats.right_angle_confidence),
     progress: steps !== null && maxSteps ? Math.min(1, steps / maxSteps) : 0,
   };
+}
+
+/** How far the right-angle prior weighs in: off in the settings (null), or the engine's
+ * confidence that the walls are square, from not at all (0) to fully (1). */
+export function describeRightAngles(confidence: number | null | undefined): string {
+  if (confidence === null) return "off";
+  if (!finite(confidence)) return DASH;
+  if (confidence >= 0.995) return "in use";
+  if (confidence <= 0.005) return "walls not square";
+  return `partly (${(confidence * 100).toFixed(0)} %)`;
 }
 
 export function formatDuration(seconds: number): string {
@@ -60,6 +72,7 @@ export function showStats(root: Document, text: StatsText): void {
   set("stat-area", text.area);
   set("stat-time", text.time);
   set("stat-bumps", text.bumps);
+  set("stat-right-angles", text.rightAngles);
   const bar = root.getElementById("progress-bar");
   if (bar !== null) bar.style.width = `${(text.progress * 100).toFixed(1)}%`;
 }

@@ -170,6 +170,11 @@ describe("stats and the link", () => {
     assert.equal(unknown.error, "–");
     assert.equal(unknown.steps, "–");
     assert.equal(unknown.progress, 0);
+    assert.equal(unknown.rightAngles, "–");
+    assert.equal(formatStats({ right_angle_confidence: null }, null, null).rightAngles, "off");
+    assert.equal(formatStats({ right_angle_confidence: 1 }, null, null).rightAngles, "in use");
+    assert.equal(formatStats({ right_angle_confidence: 0.62 }, null, null).rightAngles, "partly (62 %)");
+    assert.equal(formatStats({ right_angle_confidence: 0 }, null, null).rightAngles, "walls not square");
   });
 
   test("reconnection backs off, up to 10 s", () => {

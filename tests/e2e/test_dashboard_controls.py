@@ -65,6 +65,7 @@ def test_step_start_pause_reset(
     dashboard.wait_for("h.state === 'finished'", timeout_ms=30_000)
     expect(page.locator("#stat-steps")).to_have_text("400 / 400")
     expect(page.locator("#stat-ess")).to_contain_text("of 30")
+    expect(page.get_by_test_id("stat-right-angles")).to_have_text("in use")  # the office is square
     screenshot("finished")
 
     # The odometry layer (off at first) draws where the encoders alone put the robot.
@@ -88,4 +89,5 @@ def test_step_start_pause_reset(
         dashboard.hook("sessionId"),
     )
     assert settings["rectilinear_walls"] is False
+    expect(page.get_by_test_id("stat-right-angles")).to_have_text("off")
     assert page_errors == []

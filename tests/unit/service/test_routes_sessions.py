@@ -76,6 +76,7 @@ def test_run_to_the_step_limit(client: TestClient) -> None:
     assert stats["steps"] == 5
     assert stats["scans_per_s"] > 0
     assert 0 < stats["effective_sample_size"] <= 10
+    assert 0.0 <= stats["right_angle_confidence"] <= 1.0  # the arena's walls are square
     assert stats["position_error_m"] >= 0
 
 
