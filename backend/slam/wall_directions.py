@@ -23,6 +23,7 @@ heading error stays bounded instead of growing.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -60,14 +61,13 @@ def wall_segments(
     """Fit straight walls to a scan: runs of neighbouring returns, split where they bend."""
     s = settings if settings is not None else SegmentSettings()
     ranges_m = np.asarray(ranges_m, dtype=np.float64)
-    angles = np.asarray(sensor.beam_angles_rad, dtype=np.float64)
-    order = np.argsort(np.mod(angles, 2 * math.pi))
+    order, sorted_angles, wraps = _beam_order(sensor)
     hit = returned_beams(ranges_m, sensor)[order]
-    ex, ey = beam_endpoints(np.zeros((1, 3)), sensor, ranges_m[order], angles[order])
+    ex, ey = beam_endpoints(np.zeros((1, 3)), sensor, ranges_m[order], sorted_angles)
     points = np.column_stack([ex[0], ey[0]])
     found_angle: list[float] = []
     found_sd: list[float] = []
-    for run in _runs(points, hit, _wraps_around(angles[order]), s.max_gap_m):
+    for run in _runs(points, hit, wraps, s.max_gap_m):
         for piece in _split(points[run], s.split_m):
             fitted = _fit_line(piece, sensor.noise_sd_m, s)
             if fitted is not None:
@@ -76,13 +76,18 @@ def wall_segments(
     return WallSegments(np.array(found_angle), np.array(found_sd))
 
 
-def _wraps_around(sorted_angles: np.ndarray) -> bool:
-    """Whether the last beam is the first one's neighbour (a full turn of evenly spaced beams)."""
-    if sorted_angles.size < 3:
-        return False
-    steps = np.diff(sorted_angles)
-    closing = sorted_angles[0] + 2 * math.pi - sorted_angles[-1]
-    return bool(closing <= 1.5 * float(np.median(steps)))
+@functools.lru_cache(maxsize=16)
+def _beam_order(sensor: SensorGeometry) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The beams in order of angle, their angles, and whether the last beam is the first one's
+    neighbour (a full turn of evenly spaced beams); once per sensor."""
+    angles = np.asarray(sensor.beam_angles_rad, dtype=np.float64)
+    order = np.argsort(np.mod(angles, 2 * math.pi))
+    sorted_angles = np.mod(angles, 2 * math.pi)[order]
+    wraps = False
+    if sorted_angles.size >= 3:
+        closing = sorted_angles[0] + 2 * math.pi - sorted_angles[-1]
+        wraps = bool(closing <= 1.5 * float(np.median(np.diff(sorted_angles))))
+    return order, sorted_angles, wraps
 
 
 def _runs(points: np.ndarray, hit: np.ndarray, wraps: bool, max_gap_m: float) -> list[np.ndarray]:
@@ -137,15 +142,18 @@ def _fit_line(
     if len(points) < s.min_points:
         return None
     centred = points - points.mean(axis=0)
-    values, vectors = np.linalg.eigh(centred.T @ centred)
-    direction = vectors[:, 1]
-    along = centred @ direction
+    # The 2 x 2 scatter's principal axis and smallest eigenvalue, in closed form.
+    sxx, syy = float(centred[:, 0] @ centred[:, 0]), float(centred[:, 1] @ centred[:, 1])
+    sxy = float(centred[:, 0] @ centred[:, 1])
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    along = centred @ np.array([math.cos(angle), math.sin(angle)])
     if float(along.max() - along.min()) < s.min_length_m:
         return None
-    residual_sd = math.sqrt(max(float(values[0]), 0.0) / max(len(points) - 2, 1))
+    across = 0.5 * (sxx + syy) - math.hypot(0.5 * (sxx - syy), sxy)
+    residual_sd = math.sqrt(max(across, 0.0) / max(len(points) - 2, 1))
     sd_m = max(residual_sd, noise_sd_m)
     angle_sd = max(sd_m / math.sqrt(float(along @ along)), s.min_angle_sd_rad)
-    return float(np.mod(math.atan2(direction[1], direction[0]), math.pi)), angle_sd
+    return angle % math.pi, angle_sd
 
 
 class WallDirections:
