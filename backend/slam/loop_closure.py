@@ -57,7 +57,10 @@ class LoopClosureSettings:
     # Added to each match's covariance: what the submaps' own errors add to the match.
     loop_floor_sd: tuple[float, float, float] = (0.005, 0.005, math.radians(0.3))
     odometry_floor_sd: tuple[float, float, float] = (0.001, 0.001, math.radians(0.1))
-    sequential_weight: float = 4.0  # the filter's local motion against the encoders' noise
+    # The filter's local motion against the encoders' noise: 4 against the measured noise (loops
+    # 3.12 -> 2.63 cm); the engine's doubled heading noise makes that 16 (the same or better on
+    # every world, docs/slam_tuning.md).
+    sequential_weight: float = 16.0
     max_nodes: int = 600  # keyframes beyond this: the dense solve grows with their cube
 
 

@@ -13,11 +13,11 @@ from PIL import Image, ImageDraw
 from backend.sim.raycast import RayCaster
 from backend.sim.world import world_from_image
 from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.engine import SlamSettings
 from backend.slam.loop_closure import LoopCloser
-from backend.slam.motion_model import OdometryMotionModel
 
 SENSOR = SensorGeometry("ir", SEED_TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
-MOTION = OdometryMotionModel(0.02**2, 0.033**2, 0.02**2, 0.001**2)
+MOTION = SlamSettings().motion_model()  # the engine's, which the sequential weight is set for
 
 
 def ring_world() -> RayCaster:
