@@ -143,11 +143,14 @@ class SlamSettings:
     min_travel_m: float = 0.0
     min_turn_rad: float = 0.0
     # Close the loops the filter missed (loop_closure), in best_trajectory and the rebuilt map;
-    # None: off (the live service, whose live map follows the particles). On the simulated
-    # EV3 it took loops from 3.12 to 2.63 cm and office from 4.53 to 4.23 cm (slam_tuning.md).
+    # None: off (the live service, whose live map follows the particles). Before the right-angle
+    # prior it took loops from 3.12 to 2.63 cm; with it, the filter closes most loops itself and
+    # this adds 0-0.4 cm (slam_tuning.md).
     loop_closure: LoopClosureSettings | None = None
     # Walls meet at right angles (wall_directions): each straight wall in a scan weighs the
-    # particles' headings, modulo 90 degrees, against their maps' dominant wall direction.
+    # particles' headings, modulo 90 degrees, against their maps' dominant wall direction; it
+    # switches itself off where the walls turn out not to be square. On for IR and ultrasonic
+    # (benchmark mean ATE 2.9 -> 1.7 cm, office 5.0 -> 2.6), off for lasers (for_sensor).
     rectilinear_walls: bool = True
     wall_gain: float = 1.0
     wall_outlier_share: float = 0.1

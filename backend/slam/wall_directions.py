@@ -19,6 +19,8 @@ heading error stays bounded instead of growing.
    its heading, line up with its dominant direction: a von Mises density in four times
    the angle, mixed with a flat outlier term so that a wall at an odd angle (a
    diagonal board, a chair leg) costs a bounded amount and is not averaged in.
+4. Where too few walls fit (a hexagonal hall, curved walls), the prior scales itself
+   down to nothing (:meth:`WallDirections.confidence`).
 """
 
 from __future__ import annotations

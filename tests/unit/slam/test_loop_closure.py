@@ -12,8 +12,8 @@ from PIL import Image, ImageDraw
 
 from backend.sim.raycast import RayCaster
 from backend.sim.world import world_from_image
-from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.engine import SlamSettings
+from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.loop_closure import LoopCloser
 
 SENSOR = SensorGeometry("ir", SEED_TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
