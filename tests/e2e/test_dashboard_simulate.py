@@ -112,3 +112,17 @@ def test_pan_zoom_and_fit(dashboard: Dashboard, screenshot: Callable[[str], Path
     page.locator("#fit").click()
     page.wait_for_timeout(100)
     assert dashboard.canvas_pixels("world") != walls_zoomed
+
+
+def test_the_hexagon_shows_that_its_walls_are_not_square(
+    dashboard: Dashboard, page_errors: list[str], screenshot: Callable[[str], Path]
+) -> None:
+    """The right-angle prior switches itself off in the bundled hexagon, and says so."""
+    page = dashboard.page
+    dashboard.select_world("hexagon")
+    dashboard.configure(max_steps=80, particles=30)
+    page.get_by_test_id("start").click()
+    dashboard.wait_for("h.state === 'finished'", timeout_ms=60_000)
+    expect(page.get_by_test_id("stat-right-angles")).to_have_text("walls not square")
+    screenshot("finished")
+    assert page_errors == []
