@@ -1,4 +1,4 @@
-"""The agent's settings: defaults for the seed's robot, a JSON file, then command-line flags.
+"""The agent's settings: defaults for the student project's robot, a JSON file, then flags.
 
 One dictionary describes the robot (ports, wheel diameter, axle track, turret,
 sensor) and the safety timings; the server receives the robot part in the

@@ -18,6 +18,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import agent_config  # noqa: E402  (after the path fix, so it runs from any folder)
+import agent_protocol  # noqa: E402
 import agent_server  # noqa: E402
 
 
@@ -88,7 +89,7 @@ def main(argv=None):
     signal.signal(signal.SIGINT, on_signal)
     logging.info(
         "ev3_agent listening on %s:%d (hardware %s, protocol %d)",
-        config["host"], port, hardware.name, agent_server.agent_protocol.PROTOCOL_VERSION,
+        config["host"], port, hardware.name, agent_protocol.PROTOCOL_VERSION,
     )
     sys.stdout.write("LISTENING %d\n" % port)
     sys.stdout.flush()

@@ -1,10 +1,11 @@
-"""The agent's hardware interface on the real brick, through python-ev3dev2.
+"""The agent's hardware interface (hardware_base) on the real brick, through python-ev3dev2.
 
-Built like the seed's robot: two large motors driven together with MoveTank
-(moving them one after the other bent the seed's path), their tacho counts as
-odometry; a medium motor turning the range sensor in 10 degree steps through a
-full circle and back (the seed's get_distances); IR proximity or ultrasonic
-distance; an optional gyro; the battery voltage from the power supply.
+Built like the student project's robot: two large motors driven together with
+MoveTank (moving them one after the other bent the student project's path),
+their tacho counts as odometry; a medium motor turning the range sensor in 10
+degree steps through a full circle and back (the student project's
+get_distances); IR proximity or ultrasonic distance; an optional gyro; the
+battery voltage from the power supply.
 
 Nothing here blocks inside ev3dev2: every motion is started with block=False
 and then polled, so a stop from another thread (disconnect, dead-man) is
@@ -18,6 +19,8 @@ import logging
 import threading
 import time
 
+import hardware_base
+
 log = logging.getLogger("ev3_agent")
 
 POLL_S = 0.02
@@ -27,8 +30,8 @@ START_GRACE_S = 0.15
 TARGET_TOLERANCE_COUNTS = 4
 
 
-class EV3DevHardware(object):
-    """Same calls as hardware_sim.SimHardware, on ev3dev2 devices (see agent_server)."""
+class EV3DevHardware(hardware_base.Hardware):
+    """The hardware interface on ev3dev2 devices."""
 
     name = "ev3dev"
 
@@ -233,7 +236,7 @@ class EV3DevHardware(object):
             return float(sensor.distance_centimeters)
 
     def scan(self, cancelled, guard):
-        """The seed's get_distances: a reading every step through the full circle, then back.
+        """The student project's get_distances: a reading every step round the circle, then back.
 
         Each reading carries its nominal and its measured turret angle (from the medium
         motor's tacho) and the drive encoder counts at that moment.

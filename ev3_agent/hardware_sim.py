@@ -1,4 +1,4 @@
-"""The agent's hardware interface backed by the project's virtual EV3 (``--hardware sim``).
+"""The agent's hardware interface (hardware_base) on the project's virtual EV3 (``--hardware sim``).
 
 With it the whole path, dashboard to TCP to agent and back, runs on any
 machine: the agent code is the one that runs on the brick, only the motors and
@@ -19,6 +19,8 @@ import sys
 import threading
 import time
 
+import hardware_base
+
 TICK_S = 0.02
 """Real seconds per simulation step while the wheels turn."""
 
@@ -29,21 +31,22 @@ def _import_backend():
     if root not in sys.path:
         sys.path.insert(0, root)
     import numpy
+    from backend.ev3 import sensors as ev3_sensors
     from backend.sim import ev3, sensors, world
     from backend.slam import geometry
 
-    return numpy, ev3, sensors, world, geometry
+    return numpy, ev3, sensors, ev3_sensors, world, geometry
 
 
-class SimHardware(object):
-    """Same calls as hardware_ev3dev.EV3DevHardware, over a backend.sim.ev3.VirtualEV3."""
+class SimHardware(hardware_base.Hardware):
+    """The hardware interface over a backend.sim.ev3.VirtualEV3."""
 
     name = "sim"
 
     def __init__(self, config, world_path=None, noise=None):
-        numpy, ev3_module, sensors, world_module, geometry = _import_backend()
+        numpy, ev3_module, sensors, ev3_sensors, world_module, geometry = _import_backend()
         self._numpy = numpy
-        self._sensors = sensors
+        self._ev3_sensors = ev3_sensors
         self.config = config
         self.sim_speed = float(config.get("sim_speed", 1.0))
         path = world_path or config["world"]
@@ -186,7 +189,7 @@ class SimHardware(object):
         """Metres from the sensor model back to what the EV3 reports (the model rounds to these)."""
         np = self._numpy
         if self.config["sensor"] == "ir":
-            proximity = self._sensors.proximity_from_distance(ranges_m)
+            proximity = self._ev3_sensors.proximity_from_distance(ranges_m)
             return [int(v) for v in np.rint(proximity)]
         centimetres = np.where(np.isnan(ranges_m), 255.0, np.rint(ranges_m * 100.0))
         return [float(v) for v in centimetres]

@@ -19,7 +19,7 @@ from PIL import Image, ImageDraw
 
 RESOLUTION_M = 0.01  # 1 px = 1 cm: EV3 scale
 WALL_PX = 3  # every wall is 3 cm thick, including the outer border
-SEED = 2024  # the seed project's year; changing it changes the mazes
+SEED = 2024  # the student project's year; changing it changes the mazes
 MIN_START_CLEARANCE_M = 0.12
 FREE, WALL = 255, 0
 
@@ -133,7 +133,7 @@ def cell_start(
 
 
 def arena() -> Drawn:
-    """The seed's test arena: an empty walled room, 1.20 x 0.90 m inside."""
+    """The student project's test arena: an empty walled room, 1.20 x 0.90 m inside."""
     inside_w, inside_h = 120, 90
     pixels = np.full((inside_h + 2 * WALL_PX, inside_w + 2 * WALL_PX), WALL, dtype=np.uint8)
     pixels[WALL_PX:-WALL_PX, WALL_PX:-WALL_PX] = FREE
@@ -142,7 +142,7 @@ def arena() -> Drawn:
 
 
 def labyrinth(rng: np.random.Generator) -> Drawn:
-    """A perfect maze like the seed's: 5 x 4 cells, 45 cm corridors, about 2.4 x 1.95 m."""
+    """A perfect maze like the student project's: 5 x 4 cells, 45 cm corridors, about 2.4 x 1.95 m."""
     widths, heights = [45] * 5, [45] * 4
     passages = perfect_maze(len(heights), len(widths), rng)
     pixels = draw_grid_maze(widths, heights, passages)

@@ -6,7 +6,7 @@ model and renderer with synthetic frames — a 5 x 5 m map at 1 cm (500 x 500 ce
 largest world (4096 x 4096 cells) — one update per animation frame (particles, scan, robot
 and trajectory move; three tiles change), as a running session does, and counts the frames
 drawn. Browsers draw at most once per display frame (60 Hz here), so the frame rate tops
-out there; the time per draw says how much room is left. The aim (issue 5) is 50 frames
+out there; the time per draw says how much room is left. The aim is 50 frames
 per second or more.
 
 Needs the built dashboard (``frontend/dist``, ``make setup``) and Debian's Chromium.
@@ -29,7 +29,7 @@ VIEWPORT_PX = (1280, 800)
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run"]
 
 
-# (label, cells per map side, cells per tile side); the first is the issue's case
+# (label, cells per map side, cells per tile side); the first is the case the aim is set for
 CASES = [
     ("5 x 5 m at 1 cm, 64-cell tiles (the aim's case)", 500, 64),
     ("5 x 5 m at 1 cm, 32-cell tiles (the service's tiles)", 500, 32),
@@ -49,7 +49,7 @@ def run(quick: bool = False) -> str:
         "at 1 device pixel per CSS pixel), fed one synthetic update per animation frame "
         "through the real decoder and session model (`/?bench=1`, frontend/src/bench.ts): "
         "1,000 particles, a 36-beam scan, the robot and trajectory moving, three changed "
-        "tiles per update, the whole map in view. The first row is the issue's case "
+        "tiles per update, the whole map in view. The first row is the case the aim is set for "
         "(500 x 500 cells in 64 x 64 tiles); the others show the service's tile size and the "
         f"largest world. Median of {runs} runs of {seconds:g} s each. Aim: {AIM_FPS:.0f} "
         "frames/s; a browser draws at most once per display frame (60 Hz), so the draw time "

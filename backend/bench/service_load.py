@@ -1,4 +1,4 @@
-"""Load on the live service: 8 simulated sessions with 3 WebSocket viewers each (issue 4).
+"""Load on the live service: 8 simulated sessions with 3 WebSocket viewers each.
 
 The server runs as a real subprocess (``python -m backend serve`` on 127.0.0.1),
 so its CPU time and peak memory are its own; the viewers are asyncio WebSocket

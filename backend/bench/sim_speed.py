@@ -1,6 +1,6 @@
 """How fast the simulator scans: ray casting plus the sensor model, per full scan, on one core.
 
-The aim (issue 2) is 2,000 scans per second or more for the seed's 36-beam IR
+The aim is 2,000 scans per second or more for the student project's 36-beam IR
 turret, so the simulator is never what a SLAM run waits for. Each figure is the
 median over repeats of a sweep over the same poses spread through the free
 space of an office-like world (the bundled ``sim_worlds/office.yaml`` when it

@@ -43,12 +43,13 @@ from backend.export.map_files import map_png_bytes, write_atomic
 from backend.logs.datasets import BREEZY_EXP1, REPO_ROOT, datasets_dir
 from backend.logs.datasets import INTEL_LOG as INTEL_LOG_NAME
 from backend.sim.world import BUNDLED_WORLDS_DIR, World
-from backend.slam.engine import SlamEngine, SlamSettings
+from backend.slam.engine import SlamEngine
 from backend.slam.geometry import SensorGeometry
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.loop_closure import LoopClosureSettings
 from backend.slam.observation import Observation
-from backend.slam.pose import Pose, compose, relative
+from backend.slam.pose import Pose, compose, relative, wrap_angles
+from backend.slam.settings import SlamSettings
 
 INTEL_LOG = datasets_dir() / INTEL_LOG_NAME
 BREEZY_LOG = datasets_dir() / BREEZY_EXP1
@@ -88,12 +89,12 @@ def rpe(est: np.ndarray, ref: np.ndarray, step: int = 1) -> tuple[float, float]:
         a, b = p[:-step], p[step:]
         c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
         dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-        dth = np.mod(b[:, 2] - a[:, 2] + np.pi, 2 * np.pi) - np.pi
+        dth = wrap_angles(b[:, 2] - a[:, 2])
         return np.column_stack([c * dx + s * dy, -s * dx + c * dy, dth])
 
     e, r = relative_motion(est), relative_motion(ref)
     trans = np.hypot(e[:, 0] - r[:, 0], e[:, 1] - r[:, 1])
-    rot = np.abs(np.mod(e[:, 2] - r[:, 2] + np.pi, 2 * np.pi) - np.pi)
+    rot = np.abs(wrap_angles(e[:, 2] - r[:, 2]))
     return float(trans.mean()), float(rot.mean())
 
 
@@ -382,7 +383,7 @@ def target_lines(
     precision_per_world: dict[str, dict[str, list[float]]],
     variant: str = TARGET_VARIANT,
 ) -> list[str]:
-    """The issue's targets per world, on the means: ATE at most 3 cm and at most a quarter
+    """The targets per world, on the means: ATE at most 3 cm and at most a quarter
     of dead reckoning's, map precision at least 0.95, for the RBPF with 100 particles."""
     lines = [
         f"Targets per world ({variant}, means over the runs): ATE at most "

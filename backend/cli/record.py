@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         writer = LogWriter(stream, header)
         steps = run_policy(link, policy, args.steps, on_observation=writer.write)
     print(
-        f"wrote {steps} steps to {args.out} ({link.bump_count} moves ended at a wall)",
+        f"wrote {steps} steps to {args.out} ({link.bumps} moves ended at a wall)",
         file=sys.stderr,
     )
     return 0

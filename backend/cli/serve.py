@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 from backend.service.config import ServiceSettings
 
 DEFAULTS = ServiceSettings()
+LOG_LEVELS = ("debug", "info", "warning", "error")
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,6 +40,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULTS.max_steps,
         help=f"largest step limit a session may ask for (default: {DEFAULTS.max_steps})",
     )
+    parser.add_argument(
+        "--log-level",
+        choices=LOG_LEVELS,
+        default="info",
+        help="the least severe log records shown, the server's and uvicorn's (default: info)",
+    )
+
+
+def configure_logging(level: str) -> None:
+    """One line per record on stderr, for the service and uvicorn alike: uvicorn is started
+    without a logging configuration of its own, so its loggers propagate to this one."""
+    logging.basicConfig(level=level.upper(), format=LOG_FORMAT)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,7 +68,15 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"error: {error}")
         return 2
+    configure_logging(args.log_level)
     app = create_app(args.data_dir, settings=settings)
     print(f"EV3 SLAM dashboard on http://{args.host}:{args.port}/  (data in {args.data_dir})")
-    uvicorn.run(app, host=args.host, port=args.port, ws="websockets-sansio", log_level="info")
+    uvicorn.run(
+        app,
+        host=args.host,
+        port=args.port,
+        ws="websockets-sansio",
+        log_level=args.log_level,
+        log_config=None,
+    )
     return 0

@@ -25,8 +25,9 @@ from backend.export.map_files import export_all
 from backend.files import write_atomic
 from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
-from backend.slam.engine import MODES, SlamEngine, SlamSettings
+from backend.slam.engine import SlamEngine
 from backend.slam.loop_closure import LoopClosureSettings
+from backend.slam.settings import MODES, SlamSettings
 
 PROGRESS_INTERVAL_S = 0.5
 

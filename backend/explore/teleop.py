@@ -1,4 +1,4 @@
-"""Teleoperation in steps, like the seed's W/A/S/D simulator: each key is one move or turn."""
+"""Teleoperation in steps, like the student project's W/A/S/D simulator: each key is one move or turn."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The seed's five-phase exploration routine, as a policy that keeps a wall on its right.
+"""The student project's five-phase exploration routine, as a policy that keeps a wall on its right.
 
 1. scan;  2. turn to the nearest wall and approach it to about 15 cm;
 3. turn left, so the wall is on the right;
@@ -6,7 +6,7 @@
    right when the right side opens up (an outer corner or a doorway);
 5. stop at the time or step limit.
 
-Beyond the seed, the follower steers along the wall it sees (a line fitted to
+Beyond the student project, the follower steers along the wall it sees (a line fitted to
 the right-hand returns) so that it neither drifts into the wall nor away from
 it, and it goes back to phase 1 when it has lost the wall.
 """
@@ -34,7 +34,7 @@ class Phase(enum.Enum):
 
 
 class WallFollowPolicy:
-    """Right-hand wall following with the seed's thresholds; see the module docstring."""
+    """Right-hand wall following with the student project's thresholds; see the module docstring."""
 
     def __init__(
         self,

@@ -20,7 +20,7 @@ lower-left pixel, as ROS map_server expects. Files:
     int8 matrix, rows-down, in the convention of ROS ``nav_msgs/OccupancyGrid``:
     0 free, 100 occupied, -1 unknown (place it with map.yaml).
 ``map_quadtree.pickle``
-    The seed's ``quads.QuadTree`` with one point per classified cell centre
+    The student project's ``quads.QuadTree`` with one point per classified cell centre
     (map-frame metres), ``data`` = ``"OCCUPIED"`` or ``"FREE"``; sized from the map
     bounds because a quads tree cannot grow.
 ``trajectory.csv``
@@ -55,13 +55,20 @@ FILE_NAMES = (
 )
 
 
+def _class_codes(
+    grid: OccupancyGrid, free: int, occupied: int, unknown: int, dtype: type[np.integer]
+) -> np.ndarray:
+    """The grid's classes (rows-down) written as a file format's three codes."""
+    classes = grid.classes()
+    codes: np.ndarray = np.full(classes.shape, unknown, dtype=dtype)
+    codes[classes == 0] = free
+    codes[classes == 1] = occupied
+    return codes
+
+
 def trinary_image(grid: OccupancyGrid) -> np.ndarray:
     """uint8 rows-down: 0 occupied, 254 free, 205 unknown."""
-    classes = grid.classes()
-    image = np.full(classes.shape, PGM_UNKNOWN, dtype=np.uint8)
-    image[classes == 0] = PGM_FREE
-    image[classes == 1] = PGM_OCCUPIED
-    return image
+    return _class_codes(grid, PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN, np.uint8)
 
 
 def map_pgm_bytes(grid: OccupancyGrid) -> bytes:
@@ -97,11 +104,7 @@ def map_png_bytes(grid: OccupancyGrid) -> bytes:
 
 def map_matrix(grid: OccupancyGrid) -> np.ndarray:
     """int8 rows-down: 0 free, 100 occupied, -1 unknown."""
-    classes = grid.classes()
-    matrix = np.full(classes.shape, NPY_UNKNOWN, dtype=np.int8)
-    matrix[classes == 0] = NPY_FREE
-    matrix[classes == 1] = NPY_OCCUPIED
-    return matrix
+    return _class_codes(grid, NPY_FREE, NPY_OCCUPIED, NPY_UNKNOWN, np.int8)
 
 
 def grid_from_matrix(

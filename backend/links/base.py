@@ -7,7 +7,7 @@ the robot has done what was asked; the service runs them off its event loop.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 from backend.slam.geometry import RobotGeometry, SensorGeometry
 from backend.slam.observation import Observation
@@ -25,6 +25,38 @@ class RobotLink(Protocol):
 
     @property
     def robot(self) -> RobotGeometry: ...
+
+    # --- health: what the session shows, and how it paces a run ---------------------
+
+    @property
+    def connected(self) -> bool:
+        """Whether the robot can be reached right now (always True for the simulator and a
+        replay; an EV3 link is False while it reconnects)."""
+        ...
+
+    @property
+    def last_error(self) -> str | None:
+        """Why the link last went down or a command failed; None while all is well."""
+        ...
+
+    @property
+    def bumps(self) -> int:
+        """Moves that ended at a wall so far (0 where the robot cannot tell)."""
+        ...
+
+    @property
+    def robot_time_s(self) -> float | None:
+        """The robot's own clock (s) after the last call: the virtual EV3's time, or the time
+        of the last replayed observation. None for a real robot, which keeps wall-clock time
+        by itself (nothing for the session to pace)."""
+        ...
+
+    def robot_report(self) -> dict[str, Any] | None:
+        """What a physical robot says of itself (address, battery, devices, reconnects), for
+        ``GET /api/sessions/{id}/robot``; None when there is no physical robot."""
+        ...
+
+    # --- commands ----------------------------------------------------------------------
 
     def scan(self) -> Observation:
         """Take a full scan where the robot stands; return it with odometry, time and (sim) truth."""

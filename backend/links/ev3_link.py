@@ -1,51 +1,54 @@
-"""The robot link to a real EV3 running ev3_agent/, over TCP (docs/ev3_protocol.md).
+"""The robot link to a real EV3 running ev3_agent/: what the agent's messages mean (docs/ev3_protocol.md).
 
 The brick only drives and scans; everything else happens here, with the same
 code as for the simulator: the encoder telemetry is integrated into odometry
 with WheelOdometry sample by sample (so a move and a turn are never read as one
-arc), raw IR proximity becomes metres through the simulator's calibration
-curve, and the sensor geometry comes from the turret angles the agent reports.
-
-A dropped connection is retried in the background with exponential backoff;
-meanwhile ``connected`` is False and calls wait up to ``reconnect_timeout_s``
-and then raise LinkError, so a session can pause and say so. Sequence numbers
-make the drop harmless: every command carries a ``seq`` the agent de-duplicates,
-every telemetry message an ``aseq``; after a reconnect the agent replays what
-we missed, we skip what we already saw, and resend only the commands the agent
-never received. A scan is thus neither lost nor counted twice.
+arc), raw IR proximity becomes metres through the EV3's calibration curve
+(backend.ev3.sensors), and the sensor geometry comes from the turret angles the
+agent reports. Getting the messages there and back, once each and across
+dropped connections, is the AgentChannel's job (backend/links/agent_channel.py).
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
-import socket
 import threading
-import time
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from backend.ev3.sensors import (
+    ULTRASONIC_MAX_RANGE_M,
+    distance_from_proximity,
+    ev3_sensor_geometry,
+    ir_geometry,
+)
+from backend.links.agent_channel import (
+    DEFAULT_AGENT_PORT,
+    PROTOCOL_VERSION,
+    AgentChannel,
+    AuthenticationError,
+)
 from backend.links.base import LinkError
-from backend.sim.sensors import ULTRASONIC_MAX_RANGE_M, distance_from_proximity, make_sensor
 from backend.slam.geometry import RobotGeometry, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.odometry import WheelOdometry
 from backend.slam.pose import Pose
 
+__all__ = [
+    "DEFAULT_AGENT_PORT",
+    "PROTOCOL_VERSION",
+    "AuthenticationError",
+    "EV3Link",
+    "EV3Status",
+    "ranges_from_raw",
+]
+
 log = logging.getLogger(__name__)
-
-PROTOCOL_VERSION = 1
-"""The agent protocol version this link speaks (ev3_agent/agent_protocol.py)."""
-
-
-class AuthenticationError(LinkError):
-    """The agent refused us (wrong token, other protocol version, busy): retrying will not help."""
 
 
 @dataclass(frozen=True)
@@ -81,47 +84,33 @@ class EV3Link:
         ``on_connection_change(connected, reason)`` is called from a background thread
         whenever the link goes down or comes back, so a session can pause and say why.
         """
-        self.on_connection_change = on_connection_change
-        self.host, self.port = host, int(port)
-        self._token = token
-        self.client_id = client_id or uuid.uuid4().hex
-        self.connect_timeout_s = connect_timeout_s
-        self.reconnect_timeout_s = reconnect_timeout_s
-        self.command_timeout_s = command_timeout_s
-        self.ping_interval_s = ping_interval_s
-        self.liveness_timeout_s = liveness_timeout_s
-        self.backoff_initial_s = backoff_initial_s
-        self.backoff_max_s = backoff_max_s
-
-        self._cond = threading.Condition()
-        self._send_lock = threading.Lock()
-        self._sock: socket.socket | None = None
-        self._connected = False
-        self._closed = False
-        self._reconnecting = False
-        self._agent_id: str | None = None
-        self._last_aseq = 0
-        self._last_rx_s = time.monotonic()
-        self._next_seq = 1
-        self._pending: dict[int, dict[str, Any]] = {}  # seq -> command not yet answered
-        self._results: dict[int, dict[str, Any]] = {}  # seq -> terminal reply
-        self._odometry: WheelOdometry | None = None
+        self._odometry_lock = threading.Lock()  # fed on the channel's reader thread
+        self._odometry: WheelOdometry | None = None  # one per agent lifetime, from welcome
         self._robot = RobotGeometry()  # replaced by the agent's calibration in welcome
-        self._sensor: SensorGeometry = make_sensor("ir").geometry
-        self.welcome: dict[str, Any] = {}
-        self.last_error: str | None = None  # why the link is down, for the dashboard
+        self._sensor: SensorGeometry = ir_geometry()
         self.last_stop_reason: str | None = None  # the agent stopped on its own: deadman, ...
         self.last_truth: Pose | None = None  # sim agents only
-        self.bump_count = 0  # moves that ended against a wall (the motors stalled)
+        self.bumps = 0  # moves that ended against a wall (the motors stalled)
         self.interrupted_count = 0  # commands cut short by a stop, a drop or the dead-man
-        self.telemetry_gaps = 0  # aseq numbers the agent could no longer replay
-        self.reconnect_count = 0
         self.last_status: EV3Status | None = None
         self.last_scan_raw: dict[str, Any] | None = None
-
-        self._connect_with_retries(self.connect_timeout_s)
-        self._pinger = threading.Thread(target=self._ping_loop, name="ev3-ping", daemon=True)
-        self._pinger.start()
+        self.channel: AgentChannel[Pose | None] = AgentChannel(
+            host,
+            port,
+            token,
+            on_welcome=self._adopt_welcome,
+            on_message=self._take_message,
+            on_connection_change=on_connection_change,
+            client_id=client_id,
+            connect_timeout_s=connect_timeout_s,
+            reconnect_timeout_s=reconnect_timeout_s,
+            command_timeout_s=command_timeout_s,
+            ping_interval_s=ping_interval_s,
+            liveness_timeout_s=liveness_timeout_s,
+            backoff_initial_s=backoff_initial_s,
+            backoff_max_s=backoff_max_s,
+        )
+        self.channel.connect()
 
     # --- RobotLink -----------------------------------------------------------------------
 
@@ -135,13 +124,50 @@ class EV3Link:
 
     @property
     def connected(self) -> bool:
-        return self._connected
+        return self.channel.connected
+
+    @property
+    def last_error(self) -> str | None:
+        return self.channel.last_error
+
+    @property
+    def robot_time_s(self) -> float | None:
+        """A real robot keeps wall-clock time by itself: nothing for the session to pace."""
+        return None
+
+    def robot_report(self) -> dict[str, Any]:
+        """Connection, reconnects and bumps; when connected, battery and devices (asks the agent).
+
+        A failed ``status`` leaves battery and devices empty and says why in ``last_error``.
+        """
+        report: dict[str, Any] = {
+            "connected": self.connected,
+            "host": self.host,
+            "port": self.port,
+            "last_error": self.last_error,
+            "last_stop_reason": self.last_stop_reason,
+            "reconnect_count": self.reconnect_count,
+            "bump_count": self.bumps,
+            "battery_v": None,
+            "devices": {},
+            "hardware": None,
+        }
+        if self.connected:
+            try:
+                status = self.status()
+            except LinkError as error:
+                report["last_error"] = str(error)
+            else:
+                report.update(
+                    battery_v=status.battery_v, devices=status.devices, hardware=status.hardware
+                )
+        return report
 
     def scan(self) -> Observation:
         for _ in range(3):  # a scan cut short by a drop is taken again, never half-used
-            reply = self._request({"type": "scan"})
+            reply, odom = self.channel.request({"type": "scan"})
             if reply["type"] == "scan":
-                return self._observation(reply)
+                return self._observation(reply, odom)
             if reply.get("code") != "cancelled":
                 raise LinkError(f"EV3 scan failed: {reply.get('message')}")
         raise LinkError("EV3 scan interrupted three times in a row")
@@ -164,13 +190,13 @@ class EV3Link:
 
     def stop(self) -> None:
         """Stop now; when the link is down the agent has already stopped the motors itself."""
-        if not self._connected:
+        if not self.connected:
             return
         with contextlib.suppress(LinkError):
-            self._request({"type": "stop"}, timeout_s=2.0, reconnect_timeout_s=0.0)
+            self.channel.request({"type": "stop"}, timeout_s=2.0, reconnect_timeout_s=0.0)
 
     def status(self) -> EV3Status:
-        reply = self._request({"type": "status"}, timeout_s=5.0)
+        reply, _ = self.channel.request({"type": "status"}, timeout_s=5.0)
         if reply["type"] != "status":
             raise LinkError(f"EV3 status failed: {reply.get('message')}")
         self.last_status = EV3Status(
@@ -181,26 +207,44 @@ class EV3Link:
         return self.last_status
 
     def close(self) -> None:
-        if self._closed:
+        if self.channel.closed:
             return
         self.stop()
-        with self._cond:
-            self._closed = True
-            sock, self._sock = self._sock, None
-            self._connected = False
-            self._cond.notify_all()
-        if sock is not None:
-            _close_socket(sock)
+        self.channel.close()
+
+    # --- the channel, as the dashboard and the tests see it ------------------------------
+
+    @property
+    def host(self) -> str:
+        return self.channel.host
+
+    @property
+    def port(self) -> int:
+        return self.channel.port
+
+    @property
+    def welcome(self) -> dict[str, Any]:
+        """The agent's last welcome: its id, hardware, and the robot's calibration."""
+        return self.channel.welcome
+
+    @property
+    def reconnect_count(self) -> int:
+        return self.channel.reconnect_count
+
+    @property
+    def telemetry_gaps(self) -> int:
+        """Telemetry messages the agent could no longer replay after a reconnect."""
+        return self.channel.telemetry_gaps
 
     @property
     def odometry_pose(self) -> Pose:
-        with self._cond:
+        with self._odometry_lock:
             return self._odometry.pose if self._odometry is not None else Pose(0.0, 0.0, 0.0)
 
-    # --- commands ------------------------------------------------------------------------
+    # --- what the messages mean ----------------------------------------------------------
 
     def _motion(self, command: dict[str, Any]) -> None:
-        reply = self._request(command)
+        reply, _ = self.channel.request(command)
         if reply["type"] == "error":
             if reply.get("code") == "cancelled":
                 self.interrupted_count += 1
@@ -208,130 +252,13 @@ class EV3Link:
             raise LinkError(f"EV3 {command['type']} failed: {reply.get('message')}")
         result = reply.get("result")
         if result == "stalled":
-            self.bump_count += 1
+            self.bumps += 1
         elif result in ("cancelled", "timeout"):
             self.interrupted_count += 1
 
-    def _request(
-        self,
-        command: dict[str, Any],
-        *,
-        timeout_s: float | None = None,
-        reconnect_timeout_s: float | None = None,
-    ) -> dict[str, Any]:
-        """Send a command and wait for its terminal reply, across reconnects."""
-        timeout_s = self.command_timeout_s if timeout_s is None else timeout_s
-        wait_down_s = (
-            self.reconnect_timeout_s if reconnect_timeout_s is None else reconnect_timeout_s
-        )
-        with self._cond:
-            if self._closed:
-                raise LinkError("the EV3 link is closed")
-            seq = self._next_seq
-            self._next_seq += 1
-            message = dict(command, seq=seq)
-            self._pending[seq] = message
-        try:
-            self._send(message)  # if the link is down, the reconnect resends it
-            deadline = time.monotonic() + timeout_s
-            down_since: float | None = None
-            with self._cond:
-                while seq not in self._results:
-                    if self._closed:
-                        raise LinkError("the EV3 link is closed")
-                    now = time.monotonic()
-                    if self._connected:
-                        down_since = None
-                    else:
-                        down_since = now if down_since is None else down_since
-                        if now - down_since >= wait_down_s:
-                            raise LinkError(f"EV3 disconnected: {self.last_error or 'no link'}")
-                    if now >= deadline:
-                        raise LinkError(f"EV3 {command['type']} timed out after {timeout_s:.1f} s")
-                    self._cond.wait(0.05)
-                return self._results.pop(seq)
-        finally:
-            with self._cond:
-                self._pending.pop(seq, None)
-                self._results.pop(seq, None)
-
-    def _send(self, message: dict[str, Any]) -> None:
-        sock = self._sock
-        if sock is None:
-            return
-        line = (json.dumps(message, separators=(",", ":"), allow_nan=False) + "\n").encode()
-        try:
-            with self._send_lock:
-                sock.sendall(line)
-        except OSError as error:
-            self._drop(sock, f"send failed: {error}")
-
-    # --- connection ----------------------------------------------------------------------
-
-    def _connect_with_retries(self, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        backoff_s = self.backoff_initial_s
-        while True:
-            try:
-                self._connect_once()
-                return
-            except AuthenticationError:
-                raise
-            except (OSError, LinkError) as error:
-                self.last_error = str(error)
-                if time.monotonic() + backoff_s > deadline:
-                    raise LinkError(
-                        f"cannot reach the EV3 agent at {self.host}:{self.port}: {error}"
-                    ) from error
-            time.sleep(backoff_s)
-            backoff_s = min(2.0 * backoff_s, self.backoff_max_s)
-
-    def _connect_once(self) -> None:
-        sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
-        try:
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            hello: dict[str, Any] = {
-                "type": "hello",
-                "version": PROTOCOL_VERSION,
-                "token": self._token,
-                "client_id": self.client_id,
-            }
-            if self._agent_id is not None:
-                hello["resume_from"] = self._last_aseq
-            sock.sendall((json.dumps(hello) + "\n").encode())
-            welcome, leftover = _read_first_line(sock, self.connect_timeout_s)
-        except BaseException:
-            _close_socket(sock)
-            raise
-        if welcome.get("type") == "error":
-            _close_socket(sock)
-            code = welcome.get("code")
-            text = f"EV3 agent refused the connection: {code}: {welcome.get('message')}"
-            if code in ("bad_token", "version_mismatch", "not_authenticated"):
-                self.last_error = text
-                raise AuthenticationError(text)
-            raise LinkError(text)
-        if welcome.get("type") != "welcome":
-            _close_socket(sock)
-            raise LinkError(f"EV3 agent answered {welcome.get('type')!r} instead of welcome")
-        sock.settimeout(0.2)
-        with self._cond:
-            self._adopt_welcome(welcome)
-            self._sock = sock
-            self._connected = True
-            self._last_rx_s = time.monotonic()
-            self.last_error = None
-            resend = [m for s, m in sorted(self._pending.items()) if s > welcome["last_seq"]]
-            reader = threading.Thread(
-                target=self._read_loop, args=(sock, leftover), name="ev3-reader", daemon=True
-            )
-            reader.start()
-            self._cond.notify_all()
-        for message in resend:
-            self._send(message)
-
-    def _adopt_welcome(self, welcome: dict[str, Any]) -> None:
-        """Robot and sensor from the agent's calibration; a restarted agent starts its counts anew."""
+    def _adopt_welcome(self, welcome: dict[str, Any], new_agent: bool) -> None:
+        """Robot and sensor from the agent's calibration; a new agent's counts start from zero,
+        so odometry starts a new baseline where the robot stands."""
         robot = welcome["robot"]
         self._robot = RobotGeometry(
             wheel_diameter_m=float(robot["wheel_diameter_m"]),
@@ -340,128 +267,24 @@ class EV3Link:
             encoder_counts_per_rev=int(robot.get("counts_per_rev", 360)),
         )
         angles = tuple(math.radians(float(a)) for a in robot["turret_angles_deg"])
-        self._sensor = make_sensor(str(robot["sensor"]), beam_angles_rad=angles).geometry
-        agent_id = str(welcome["agent_id"])
-        if agent_id != self._agent_id:
-            if self._agent_id is not None:
-                log.warning("the EV3 agent restarted; its counters start again")
-            self._agent_id = agent_id
-            self._last_aseq = 0
-            start = self._odometry.pose if self._odometry is not None else Pose(0.0, 0.0, 0.0)
-            self._odometry = WheelOdometry(
-                self._robot.wheel_diameter_m,
-                self._robot.axle_track_m,
-                self._robot.encoder_counts_per_rev,
-                start=start,
-            )
-        elif welcome.get("oldest_aseq", 0) > self._last_aseq + 1:
-            self.telemetry_gaps += welcome["oldest_aseq"] - self._last_aseq - 1
-            log.warning("the EV3 agent no longer holds all telemetry we missed")
-        self.welcome = welcome
+        self._sensor = ev3_sensor_geometry(str(robot["sensor"]), angles)
+        if new_agent:
+            with self._odometry_lock:
+                start = self._odometry.pose if self._odometry is not None else Pose(0.0, 0.0, 0.0)
+                self._odometry = WheelOdometry(
+                    self._robot.wheel_diameter_m,
+                    self._robot.axle_track_m,
+                    self._robot.encoder_counts_per_rev,
+                    start=start,
+                )
 
-    def _drop(self, sock: socket.socket, reason: str) -> None:
-        """Mark the link down (once per socket) and start reconnecting in the background."""
-        with self._cond:
-            if self._sock is not sock:
-                return
-            self._sock = None
-            self._connected = False
-            self.last_error = reason
-            start = not self._closed and not self._reconnecting
-            self._reconnecting = self._reconnecting or start
-            self._cond.notify_all()
-        _close_socket(sock)
-        log.warning("EV3 link down: %s", reason)
-        self._notify(False, reason)
-        if start:
-            threading.Thread(target=self._reconnect_loop, name="ev3-reconnect", daemon=True).start()
-
-    def _reconnect_loop(self) -> None:
-        backoff_s = self.backoff_initial_s
-        try:
-            while not self._closed:
-                try:
-                    self._connect_once()
-                    self.reconnect_count += 1
-                    log.info("EV3 link up again")
-                    self._notify(True, None)
-                    return
-                except AuthenticationError as error:
-                    self.last_error = str(error)
-                    return
-                except (OSError, LinkError) as error:
-                    self.last_error = f"reconnecting: {error}"
-                time.sleep(backoff_s)
-                backoff_s = min(2.0 * backoff_s, self.backoff_max_s)
-        finally:
-            with self._cond:
-                self._reconnecting = False
-
-    def _notify(self, connected: bool, reason: str | None) -> None:
-        if self.on_connection_change is None:
-            return
-        try:
-            self.on_connection_change(connected, reason)
-        except Exception:  # a broken observer must not stop the reconnects
-            log.exception("on_connection_change failed")
-
-    def _ping_loop(self) -> None:
-        while not self._closed:
-            time.sleep(self.ping_interval_s)
-            sock = self._sock
-            if sock is None:
-                continue
-            if time.monotonic() - self._last_rx_s > self.liveness_timeout_s:
-                self._drop(sock, "the agent stopped answering")
-                continue
-            self._send({"type": "ping"})
-
-    # --- telemetry -----------------------------------------------------------------------
-
-    def _read_loop(self, sock: socket.socket, buffer: bytes) -> None:
-        while True:
-            while b"\n" in buffer:
-                line, buffer = buffer.split(b"\n", 1)
-                if line.strip():
-                    self._handle_line(line)
-            if self._sock is not sock:
-                return
-            try:
-                data = sock.recv(65536)
-            except TimeoutError:
-                continue
-            except OSError as error:
-                self._drop(sock, f"receive failed: {error}")
-                return
-            if not data:
-                self._drop(sock, "the agent closed the connection")
-                return
-            self._last_rx_s = time.monotonic()
-            buffer += data
-
-    def _handle_line(self, line: bytes) -> None:
-        try:
-            message = json.loads(line)
-        except ValueError:
-            log.warning("EV3 agent sent a line that is not JSON: %r", line[:200])
-            return
-        if not isinstance(message, dict):
-            return
-        with self._cond:
-            aseq = message.get("aseq")
-            if isinstance(aseq, int):
-                if aseq <= self._last_aseq:
-                    return  # replayed after a reconnect, already handled
-                if aseq > self._last_aseq + 1 and self._last_aseq > 0:
-                    self.telemetry_gaps += aseq - self._last_aseq - 1
-                self._last_aseq = aseq
-            self._dispatch(message)
-            self._cond.notify_all()
-
-    def _dispatch(self, message: dict[str, Any]) -> None:
+    def _take_message(self, message: dict[str, Any]) -> Pose | None:
+        """Act on one message from the agent; returns the odometry pose just after it."""
         kind = message.get("type")
-        if kind in ("odom", "done", "scan"):
-            self._feed_counts(message)
+        with self._odometry_lock:
+            if kind in ("odom", "done", "scan"):
+                self._feed_counts(message)
+            pose = self._odometry.pose if self._odometry is not None else None
         if "truth" in message:
             x, y, theta = message["truth"]
             self.last_truth = Pose(float(x), float(y), float(theta))
@@ -469,12 +292,7 @@ class EV3Link:
             self.last_stop_reason = str(message.get("reason"))
         elif kind == "error" and "seq" not in message:
             log.warning("EV3 agent error: %s: %s", message.get("code"), message.get("message"))
-        seq = message.get("seq")
-        terminal = kind in ("done", "scan", "status") or (kind == "error" and seq is not None)
-        if terminal and seq in self._pending:
-            if kind == "scan" and self._odometry is not None:
-                message["_odom"] = self._odometry.pose
-            self._results[seq] = message
+        return pose
 
     def _feed_counts(self, message: dict[str, Any]) -> None:
         if self._odometry is None:
@@ -486,7 +304,8 @@ class EV3Link:
         for left, right in samples:
             self._odometry.update(float(left), float(right))
 
-    def _observation(self, reply: dict[str, Any]) -> Observation:
+    def _observation(self, reply: dict[str, Any], odom: Pose | None) -> Observation:
+        """A scan reply as an Observation, with the odometry pose taken when it arrived."""
         values = reply.get("values", [])
         if len(values) != self._sensor.beam_count:
             raise LinkError(
@@ -499,7 +318,7 @@ class EV3Link:
         truth = reply.get("truth")
         return Observation(
             t=float(times[0]),
-            odom=reply.get("_odom", Pose(0.0, 0.0, 0.0)),
+            odom=odom if odom is not None else Pose(0.0, 0.0, 0.0),
             ranges_m=ranges_m,
             truth=Pose(*(float(v) for v in truth)) if truth is not None else None,
         )
@@ -514,33 +333,3 @@ def ranges_from_raw(values: list[float], unit: str) -> np.ndarray:
         metres = raw / 100.0
         return np.where(metres >= ULTRASONIC_MAX_RANGE_M, np.nan, metres)
     raise LinkError(f"EV3 scan in unknown unit {unit!r}")
-
-
-def _read_first_line(sock: socket.socket, timeout_s: float) -> tuple[dict[str, Any], bytes]:
-    """The agent's first reply (welcome or error) and whatever followed it."""
-    deadline = time.monotonic() + timeout_s
-    buffer = b""
-    while b"\n" not in buffer:
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            raise LinkError("the EV3 agent did not answer the hello")
-        sock.settimeout(remaining)
-        data = sock.recv(65536)
-        if not data:
-            raise LinkError("the EV3 agent closed the connection during the handshake")
-        buffer += data
-    line, rest = buffer.split(b"\n", 1)
-    try:
-        message = json.loads(line)
-    except ValueError as error:
-        raise LinkError(f"the EV3 agent's first line is not JSON: {error}") from error
-    if not isinstance(message, dict):
-        raise LinkError("the EV3 agent's first line is not a JSON object")
-    return message, rest
-
-
-def _close_socket(sock: socket.socket) -> None:
-    with contextlib.suppress(OSError):
-        sock.shutdown(socket.SHUT_RDWR)
-    with contextlib.suppress(OSError):
-        sock.close()

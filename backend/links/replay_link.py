@@ -7,6 +7,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from backend.links.base import LinkError
 from backend.logs.base import RecordedLog
 from backend.slam.geometry import RobotGeometry, SensorGeometry
@@ -20,6 +22,7 @@ class ReplayLink:
         self._log = log
         self._robot = log.header.robot if log.header.robot is not None else RobotGeometry()
         self.steps_read = 0
+        self._last_t_s: float | None = None
 
     @property
     def sensor(self) -> SensorGeometry:
@@ -29,6 +32,29 @@ class ReplayLink:
     def robot(self) -> RobotGeometry:
         return self._robot
 
+    @property
+    def connected(self) -> bool:
+        """A log is always at hand; running out of steps is an error of ``scan``."""
+        return True
+
+    @property
+    def last_error(self) -> str | None:
+        return None
+
+    @property
+    def bumps(self) -> int:
+        """A log does not say which moves ended at a wall."""
+        return 0
+
+    @property
+    def robot_time_s(self) -> float | None:
+        """The time of the last replayed observation; None before the first."""
+        return self._last_t_s
+
+    def robot_report(self) -> dict[str, Any] | None:
+        """No physical robot to report on."""
+        return None
+
     def scan(self) -> Observation:
         """The next logged step; LogFormatError passes through with its line number."""
         try:
@@ -36,6 +62,7 @@ class ReplayLink:
         except StopIteration:
             raise LinkError(f"the log has no more steps (it had {self.steps_read})") from None
         self.steps_read += 1
+        self._last_t_s = observation.t
         return observation
 
     def move(self, distance_m: float) -> None:

@@ -9,6 +9,8 @@ world coordinates, comes with every observation.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from backend.sim.ev3 import VirtualEV3
@@ -29,7 +31,7 @@ class SimLink:
             robot.wheel_diameter_m, robot.axle_track_m, robot.encoder_counts_per_rev
         )
         self._odometry.update(*ev3.encoder_counts)
-        self.bump_count = 0  # moves that ended at a wall: policies should keep this low
+        self.bumps = 0  # moves that ended at a wall: policies should keep this low
 
     @property
     def sensor(self) -> SensorGeometry:
@@ -38,6 +40,24 @@ class SimLink:
     @property
     def robot(self) -> RobotGeometry:
         return self.ev3.robot
+
+    @property
+    def connected(self) -> bool:
+        """The virtual robot is always there."""
+        return True
+
+    @property
+    def last_error(self) -> str | None:
+        return None
+
+    @property
+    def robot_time_s(self) -> float:
+        """The virtual EV3's clock, which moves only as fast as its commands take."""
+        return self.ev3.time_s
+
+    def robot_report(self) -> dict[str, Any] | None:
+        """No physical robot to report on."""
+        return None
 
     def scan(self) -> Observation:
         t = self.ev3.time_s
@@ -60,7 +80,7 @@ class SimLink:
         # for one arc. The real EV3 link does the same with its stream of encoder readings.
         self._odometry.update(*self.ev3.encoder_counts)
         if bumped:
-            self.bump_count += 1
+            self.bumps += 1
 
     def stop(self) -> None:
         """The virtual robot only moves inside move/rotate, so there is nothing to stop."""

@@ -1,4 +1,4 @@
-"""Our own log format: JSON Lines, a header line then one line per step (DESIGN.md).
+"""Our own log format: JSON Lines, a header line then one line per step (docs/formats.md).
 
     {"type": "header", "format": "ev3slam-log", "version": 1, "sensor": {...}, "robot": {...}}
     {"type": "step", "t": 0.0, "odom": [x, y, theta], "scan": [r0, null, ...], "truth": [x, y, theta]}

@@ -14,6 +14,7 @@ from fastapi.staticfiles import StaticFiles
 
 import backend
 from backend.service.config import ServiceSettings
+from backend.service.errors import ServiceError
 from backend.service.routes_sessions import router as sessions_router
 from backend.service.routes_worlds import router as worlds_router
 from backend.service.session_manager import SessionManager
@@ -76,6 +77,11 @@ def create_app(
                 status_code=413,
             )
         return await call_next(request)
+
+    @app.exception_handler(ServiceError)
+    async def service_error(_: Request, error: ServiceError) -> JSONResponse:
+        """What the manager, a session or the world catalogue refused, with its status."""
+        return JSONResponse({"detail": error.detail}, status_code=error.status)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_: Request, error: RequestValidationError) -> JSONResponse:

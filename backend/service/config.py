@@ -9,7 +9,8 @@ from backend.sim.world import MAX_IMAGE_BYTES, MAX_IMAGE_SIDE_PX, MAX_YAML_BYTES
 
 @dataclass(frozen=True)
 class ServiceSettings:
-    """Bounds that protect the machine (issue 4, items 5 and 6) and the snapshot/frame rates."""
+    """Bounds that protect the machine (sessions, particles, steps, upload sizes) and the
+    snapshot and frame rates."""
 
     max_running_sessions: int = 8  # beyond this, starting one more answers 429
     max_live_sessions: int = 32  # ended sessions beyond this are dropped from memory (kept on disk)

@@ -147,7 +147,7 @@ def encode_changes(changes: Changes, session_id: str, world: dict[str, Any] | No
         "seq": changes.seq,
         "epoch": changes.epoch,
         "state": changes.state,
-        "stats": _finite(changes.stats),
+        "stats": nan_to_none(changes.stats),
         "step": latest.step if latest else None,
         "t": latest.t if latest else None,
         "pose": list(latest.best_pose) if latest else None,
@@ -182,8 +182,8 @@ def encode_changes(changes: Changes, session_id: str, world: dict[str, Any] | No
     return encode_frame("snapshot" if changes.full else "update", meta, sections)
 
 
-def _finite(stats: dict[str, Any]) -> dict[str, Any]:
-    """JSON has no NaN: unknown figures travel as null."""
+def nan_to_none(stats: dict[str, Any]) -> dict[str, Any]:
+    """JSON has no NaN: unknown figures travel as null (in frames, REST answers and stats.json)."""
     return {
         key: (None if isinstance(value, float) and not math.isfinite(value) else value)
         for key, value in stats.items()

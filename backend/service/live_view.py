@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from backend.slam.engine import ChangedTile, SlamEstimate
+from backend.slam.engine import SlamEstimate
+from backend.slam.live_map import ChangedTile
 
 UNKNOWN_CELL = 255
 

@@ -4,20 +4,29 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, File, HTTPException, Request, UploadFile
+from fastapi import APIRouter, File, HTTPException, UploadFile
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
+from backend.links.ev3_link import DEFAULT_AGENT_PORT
+from backend.service.dependencies import Sessions
 from backend.service.routes_worlds import CreatedOut
-from backend.service.session import SessionConfig
-from backend.service.session_manager import ServiceError, SessionManager
-from backend.service.snapshots import MAP_FILES, MEDIA_TYPES, QUADTREE_FILE, restore_quadtree
+from backend.service.session_run import SessionConfig
+from backend.service.session_state import SessionState
+from backend.service.snapshots import (
+    MAP_FILES,
+    MEDIA_TYPES,
+    QUADTREE_FILE,
+    ZIP_FILE,
+    restore_quadtree,
+)
 from backend.service.storage import SessionRecord
+from backend.slam.settings import SlamSettings
 
 router = APIRouter(prefix="/api", tags=["sessions"])
 
-DOWNLOADS = (*MAP_FILES, "log.jsonl", "map.zip")
+DOWNLOADS = (*MAP_FILES, "log.jsonl", ZIP_FILE)
 
 
 class SessionIn(BaseModel):
@@ -30,9 +39,13 @@ class SessionIn(BaseModel):
     world_id: str | None = Field(None, description="a world id from GET /api/worlds")
     log_id: str | None = Field(None, description="a log from POST /api/logs, or a session id")
     host: str | None = Field(None, description="EV3 only: the brick's address")
-    port: int = Field(8765, ge=1, le=65535, description="EV3 only: the agent's TCP port")
+    port: int = Field(
+        DEFAULT_AGENT_PORT, ge=1, le=65535, description="EV3 only: the agent's TCP port"
+    )
     token: str | None = Field(None, description="EV3 only: the agent's token (never stored)")
-    particles: int = Field(100, description="particle count (bounded by the server)")
+    particles: int = Field(
+        SlamSettings.particles, description="particle count (bounded by the server)"
+    )
     policy: Literal["wall-follow", "teleop"] = "wall-follow"
     mode: Literal["rbpf", "single"] = "rbpf"
     rectilinear_walls: bool | None = Field(
@@ -59,7 +72,7 @@ class SessionOut(BaseModel):
     id: str
     world_id: str | None
     log_id: str | None
-    state: Literal["created", "running", "paused", "finished", "disconnected", "failed"]
+    state: SessionState
     steps: int
     settings: dict[str, Any]
     stats: dict[str, Any] = Field(
@@ -80,7 +93,7 @@ class SessionOut(BaseModel):
             id=record.id,
             world_id=record.world_id,
             log_id=record.log_id,
-            state=record.state,  # type: ignore[arg-type]
+            state=record.state,
             steps=record.steps,
             settings=record.settings,
             stats=record.stats,
@@ -94,19 +107,9 @@ class SessionOut(BaseModel):
         )
 
 
-def manager(request: Request) -> SessionManager:
-    sessions: SessionManager = request.app.state.sessions
-    return sessions
-
-
-def _http(error: ServiceError) -> HTTPException:
-    return HTTPException(error.status, error.detail)
-
-
 @router.post("/sessions", status_code=201, response_model=CreatedOut, responses={429: {}, 404: {}})
-async def create_session(request: Request, body: SessionIn) -> CreatedOut:
+async def create_session(sessions: Sessions, body: SessionIn) -> CreatedOut:
     """Create a session (state ``created``); start it with the control route or ``autostart``."""
-    sessions = manager(request)
     config = SessionConfig(
         world_id=body.world_id,
         log_id=body.log_id,
@@ -123,61 +126,43 @@ async def create_session(request: Request, body: SessionIn) -> CreatedOut:
         ev3_host=body.host if body.source == "ev3" else None,
         ev3_port=body.port if body.source == "ev3" else None,
     )
-    try:
-        if body.autostart and sessions.running_count() >= sessions.settings.max_running_sessions:
-            raise ServiceError(
-                429,
-                f"{sessions.settings.max_running_sessions} sessions are running, the limit; "
-                "pause or stop one first",
-            )
-        # Opening the simulator or connecting to an EV3 takes a moment: not on the event loop.
-        session = await run_in_threadpool(
-            lambda: sessions.create(config, ev3_token=body.token if body.source == "ev3" else None)
-        )
-        if body.autostart:
-            await sessions.control(session.id, "start")
-    except ServiceError as error:
-        raise _http(error) from None
+    if body.autostart:
+        sessions.check_room_to_start()  # before a session is made that could not run
+    # Opening the simulator or connecting to an EV3 takes a moment: not on the event loop.
+    session = await run_in_threadpool(
+        lambda: sessions.create(config, ev3_token=body.token if body.source == "ev3" else None)
+    )
+    if body.autostart:
+        await sessions.control(session.id, "start")
     return CreatedOut(id=session.id)
 
 
 @router.get("/sessions", response_model=list[SessionOut])
-def list_sessions(request: Request) -> list[SessionOut]:
+def list_sessions(sessions: Sessions) -> list[SessionOut]:
     """Every session, oldest first, including those restored from storage after a restart."""
-    return [SessionOut.of(record, live) for record, live in manager(request).list()]
+    return [SessionOut.of(record, live) for record, live in sessions.list()]
 
 
 @router.get("/sessions/{session_id}", response_model=SessionOut)
-def get_session(request: Request, session_id: str) -> SessionOut:
-    try:
-        record, live = manager(request).record(session_id)
-    except ServiceError as error:
-        raise _http(error) from None
-    return SessionOut.of(record, live)
+def get_session(sessions: Sessions, session_id: str) -> SessionOut:
+    return SessionOut.of(*sessions.record(session_id))
 
 
 @router.post(
     "/sessions/{session_id}/control", response_model=SessionOut, responses={409: {}, 429: {}}
 )
-async def control_session(request: Request, session_id: str, body: ControlIn) -> SessionOut:
+async def control_session(sessions: Sessions, session_id: str, body: ControlIn) -> SessionOut:
     """start, pause, step (one scan and move), stop (finish, keep results), reset; speed; teleop."""
-    sessions = manager(request)
-    try:
-        session = await sessions.control(
-            session_id, body.action, speed=body.speed, command=body.command
-        )
-    except ServiceError as error:
-        raise _http(error) from None
+    session = await sessions.control(
+        session_id, body.action, speed=body.speed, command=body.command
+    )
     return SessionOut.of(session.record(), True)
 
 
 @router.delete("/sessions/{session_id}", status_code=204)
-async def delete_session(request: Request, session_id: str) -> None:
+async def delete_session(sessions: Sessions, session_id: str) -> None:
     """Stop the session if it runs and delete it with its files."""
-    try:
-        await manager(request).delete(session_id)
-    except ServiceError as error:
-        raise _http(error) from None
+    await sessions.delete(session_id)
 
 
 class RobotOut(BaseModel):
@@ -194,25 +179,18 @@ class RobotOut(BaseModel):
 
 
 @router.get("/sessions/{session_id}/robot", response_model=RobotOut, responses={409: {}})
-async def robot_status(request: Request, session_id: str) -> RobotOut:
+async def robot_status(sessions: Sessions, session_id: str) -> RobotOut:
     """EV3 sessions: connection, battery voltage and detected devices (asks the brick)."""
-    try:
-        status = await run_in_threadpool(manager(request).robot_status, session_id)
-    except ServiceError as error:
-        raise _http(error) from None
+    status = await run_in_threadpool(sessions.robot_status, session_id)
     return RobotOut(**status)
 
 
 @router.get("/sessions/{session_id}/{file_name}", response_class=FileResponse)
-def download(request: Request, session_id: str, file_name: str) -> FileResponse:
+def download(sessions: Sessions, session_id: str, file_name: str) -> FileResponse:
     """The last snapshot's map files (as the offline runner writes them) and the session's log."""
-    sessions = manager(request)
     if file_name not in DOWNLOADS:
         raise HTTPException(404, f"no download {file_name!r}; choose one of {', '.join(DOWNLOADS)}")
-    try:
-        sessions.record(session_id)
-    except ServiceError as error:
-        raise _http(error) from None
+    sessions.record(session_id)  # 404 if unknown
     storage = sessions.storage
     if file_name == "log.jsonl":
         path = storage.session_log_path(session_id)
@@ -232,21 +210,17 @@ def download(request: Request, session_id: str, file_name: str) -> FileResponse:
 
 @router.post("/logs", status_code=201, response_model=CreatedOut, tags=["logs"])
 async def upload_log(
-    request: Request,
+    sessions: Sessions,
     log: Annotated[
         UploadFile, File(description="ev3slam .jsonl, CARMEN .log/.clf(.gz) or BreezySLAM .dat")
     ],
 ) -> CreatedOut:
     """Upload a recorded log; replay it with POST /api/sessions {"log_id": ...}."""
-    sessions = manager(request)
     limit = sessions.settings.max_log_bytes
     data = await log.read(limit + 1)
     if len(data) > limit:
         raise HTTPException(413, f"the log is larger than {limit // (1024 * 1024)} MB, the limit")
     if not data:
         raise HTTPException(422, "the log file is empty")
-    try:
-        log_id = await run_in_threadpool(sessions.add_log, data, log.filename or "log")
-    except ServiceError as error:
-        raise _http(error) from None
+    log_id = await run_in_threadpool(sessions.add_log, data, log.filename or "log")
     return CreatedOut(id=log_id)

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, HTTPException, Request, UploadFile
+from fastapi import APIRouter, File, Form, HTTPException, UploadFile
 from fastapi.responses import Response
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from backend.service.worlds import UploadError, WorldCatalogue, WorldInfo
+from backend.service.dependencies import Settings, Worlds
+from backend.service.errors import ServiceError
+from backend.service.worlds import WorldCatalogue, WorldInfo
 
 router = APIRouter(prefix="/api/worlds", tags=["worlds"])
 
@@ -48,24 +50,21 @@ class CreatedOut(BaseModel):
     id: str
 
 
-def catalogue(request: Request) -> WorldCatalogue:
-    world_catalogue: WorldCatalogue = request.app.state.worlds
-    return world_catalogue
+def _unknown_world(world_id: str) -> ServiceError:
+    return ServiceError(404, f"no world with id {world_id!r}; GET /api/worlds lists them")
 
 
-def _info(request: Request, world_id: str) -> WorldInfo:
+def _info(worlds: WorldCatalogue, world_id: str) -> WorldInfo:
     try:
-        return catalogue(request).info(world_id)
+        return worlds.info(world_id)
     except KeyError:
-        raise HTTPException(
-            404, f"no world with id {world_id!r}; GET /api/worlds lists them"
-        ) from None
+        raise _unknown_world(world_id) from None
 
 
 @router.get("", response_model=list[WorldOut])
-def list_worlds(request: Request) -> list[WorldOut]:
+def list_worlds(worlds: Worlds) -> list[WorldOut]:
     """Bundled worlds first (their ids are their names), then uploaded ones, oldest first."""
-    return [WorldOut.of(info) for info in catalogue(request).list()]
+    return [WorldOut.of(info) for info in worlds.list()]
 
 
 async def _read_limited(upload: UploadFile, limit: int, what: str) -> bytes:
@@ -82,7 +81,8 @@ async def _read_limited(upload: UploadFile, limit: int, what: str) -> bytes:
 
 @router.post("", status_code=201, response_model=CreatedOut)
 async def upload_world(
-    request: Request,
+    worlds: Worlds,
+    settings: Settings,
     image: Annotated[UploadFile, File(description="PNG, PGM or JPG; dark pixels are walls")],
     yaml: Annotated[UploadFile | None, File(description="ROS map_server YAML (optional)")] = None,
     name: Annotated[str | None, Form(description="display name (default: the file's)")] = None,
@@ -92,37 +92,31 @@ async def upload_world(
     start_theta: Annotated[float | None, Form(description="start heading, radians")] = None,
 ) -> CreatedOut:
     """Upload a maze image; without YAML or start fields the robot starts where it has most room."""
-    settings = request.app.state.settings
     image_bytes = await _read_limited(image, settings.max_image_bytes, "image")
     yaml_bytes = None
     if yaml is not None:
         yaml_bytes = await _read_limited(yaml, settings.max_yaml_bytes, "YAML file")
-    try:
-        world_id = await run_in_threadpool(  # decoding a 4096² image takes a while
-            catalogue(request).upload,
-            image_bytes,
-            yaml_text=yaml_bytes,
-            name=name or image.filename,
-            resolution_m=resolution,
-            start=(start_x, start_y, start_theta),
-        )
-    except UploadError as error:
-        raise HTTPException(error.status, error.detail) from None
+    world_id = await run_in_threadpool(  # decoding a 4096² image takes a while
+        worlds.upload,
+        image_bytes,
+        yaml_text=yaml_bytes,
+        name=name or image.filename,
+        resolution_m=resolution,
+        start=(start_x, start_y, start_theta),
+    )
     return CreatedOut(id=world_id)
 
 
 @router.get("/{world_id}", response_model=WorldOut)
-def get_world(request: Request, world_id: str) -> WorldOut:
-    return WorldOut.of(_info(request, world_id))
+def get_world(worlds: Worlds, world_id: str) -> WorldOut:
+    return WorldOut.of(_info(worlds, world_id))
 
 
 @router.get("/{world_id}/image", response_class=Response)
-def get_world_image(request: Request, world_id: str) -> Response:
+def get_world_image(worlds: Worlds, world_id: str) -> Response:
     """The walls as PNG (black = wall, row 0 at the top); place it with the world's ``origin``."""
     try:
-        data = catalogue(request).image_png(world_id)
+        data = worlds.image_png(world_id)
     except KeyError:
-        raise HTTPException(
-            404, f"no world with id {world_id!r}; GET /api/worlds lists them"
-        ) from None
+        raise _unknown_world(world_id) from None
     return Response(data, media_type="image/png", headers={"Cache-Control": "max-age=3600"})

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -18,34 +19,24 @@ from typing import Any
 
 from backend.explore.registry import POLICY_NAMES, make_policy
 from backend.links.base import LinkError
-from backend.links.ev3_link import AuthenticationError, EV3Link
+from backend.links.ev3_link import DEFAULT_AGENT_PORT, AuthenticationError, EV3Link
 from backend.links.replay_link import ReplayLink
 from backend.links.sim_link import open_sim_link
 from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
 from backend.service.config import ServiceSettings
-from backend.service.session import (
-    ACTIVE_STATES,
-    ControlError,
-    Session,
-    SessionConfig,
-    Source,
-)
+from backend.service.errors import ControlError, ServiceError
+from backend.service.session import Session
+from backend.service.session_run import SessionConfig, Source, SourceFactory
+from backend.service.session_state import SessionState
 from backend.service.storage import LogRecord, SessionRecord, Storage, is_valid_id, new_id
 from backend.service.worlds import WorldCatalogue
 from backend.sim.sensors import SENSOR_KINDS
-from backend.slam.engine import MODES
+from backend.slam.settings import MODES
+
+log = logging.getLogger(__name__)
 
 CONTROL_ACTIONS = ("start", "pause", "step", "stop", "reset")
-
-
-class ServiceError(RuntimeError):
-    """A request the manager refuses; ``status`` is the HTTP status, ``detail`` what to do."""
-
-    def __init__(self, status: int, detail: str) -> None:
-        super().__init__(detail)
-        self.status = status
-        self.detail = detail
 
 
 class SessionManager:
@@ -66,7 +57,7 @@ class SessionManager:
     def _restore(self) -> None:
         """Sessions that were active when the server went down cannot continue: say so."""
         for record in self.storage.list_sessions():
-            if record.state in ACTIVE_STATES:
+            if record.state.active:
                 saved = (
                     time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(record.snapshot_at))
                     if record.snapshot_at
@@ -79,7 +70,7 @@ class SessionManager:
                 )
                 self.storage.update_session(
                     record.id,
-                    state="failed",
+                    state=SessionState.FAILED,
                     error=f"the server stopped while this session was {record.state}; {note}. "
                     "Create a new session to continue.",
                 )
@@ -163,7 +154,7 @@ class SessionManager:
     def _retire_ended(self) -> None:
         """Keep memory bounded: the oldest ended sessions leave memory (their engines hold
         every scan and map) but stay listed, with their files, as stored sessions."""
-        ended = [s for s in self._live.values() if s.state not in ACTIVE_STATES]
+        ended = [s for s in self._live.values() if not s.state.active]
         excess = len(self._live) - self.settings.max_live_sessions
         for session in sorted(ended, key=lambda s: s.updated)[: max(0, excess)]:
             self._live.pop(session.id, None)
@@ -190,7 +181,7 @@ class SessionManager:
         if not config.speed >= 0:
             raise ServiceError(422, "speed is a real-time factor >= 0 (0: as fast as possible)")
 
-    def _sim_opener(self, config: SessionConfig) -> Any:
+    def _sim_opener(self, config: SessionConfig) -> SourceFactory:
         assert config.world_id is not None and config.policy is not None
         world = self.worlds.load(config.world_id)
         world_id, policy_name = config.world_id, config.policy
@@ -203,9 +194,12 @@ class SessionManager:
 
         return open_source
 
-    def _ev3_opener(self, config: SessionConfig, token: str, holder: list[Session]) -> Any:
+    def _ev3_opener(
+        self, config: SessionConfig, token: str, holder: list[Session]
+    ) -> SourceFactory:
         """Connect to an ev3_agent over TCP; the token stays in this closure, never on disk."""
-        host, port, policy_name = str(config.ev3_host), int(config.ev3_port or 8765), config.policy
+        host, port = str(config.ev3_host), int(config.ev3_port or DEFAULT_AGENT_PORT)
+        policy_name = config.policy
         assert policy_name is not None
 
         def changed(connected: bool, reason: str | None) -> None:
@@ -220,7 +214,7 @@ class SessionManager:
 
         return open_source
 
-    def _replay_opener(self, log_id: str) -> Any:
+    def _replay_opener(self, log_id: str) -> SourceFactory:
         """A log uploaded through /api/logs, or the recording of another session."""
         if is_valid_id(log_id) and self.storage.get_log(log_id) is not None:
             path = self.storage.log_path(log_id)
@@ -302,37 +296,20 @@ class SessionManager:
             out.append((session.record(), True) if session is not None else (record, False))
         return out
 
-    def running_count(self) -> int:
-        return sum(1 for s in self._live.values() if s.running)
+    def check_room_to_start(self) -> None:
+        """ServiceError 429 when as many sessions run as the settings allow."""
+        limit = self.settings.max_running_sessions
+        if sum(1 for s in self._live.values() if s.running) >= limit:
+            raise ServiceError(
+                429, f"{limit} sessions are running, the limit; pause or stop one first"
+            )
 
     def robot_status(self, session_id: str) -> dict[str, Any]:
         """The EV3's connection, battery and devices (asks the agent); ServiceError otherwise."""
-        session = self.live(session_id)
-        link = session.source.link
-        if not isinstance(link, EV3Link):
+        report = self.live(session_id).source.link.robot_report()
+        if report is None:
             raise ServiceError(409, "this session has no robot; only EV3 sessions report one")
-        out: dict[str, Any] = {
-            "connected": link.connected,
-            "host": link.host,
-            "port": link.port,
-            "last_error": link.last_error,
-            "last_stop_reason": link.last_stop_reason,
-            "reconnect_count": link.reconnect_count,
-            "bump_count": link.bump_count,
-            "battery_v": None,
-            "devices": {},
-            "hardware": None,
-        }
-        if link.connected:
-            try:
-                status = link.status()
-            except LinkError as error:
-                out["last_error"] = str(error)
-            else:
-                out.update(
-                    battery_v=status.battery_v, devices=status.devices, hardware=status.hardware
-                )
-        return out
+        return report
 
     def live(self, session_id: str) -> Session:
         session = self._live.get(session_id)
@@ -348,38 +325,29 @@ class SessionManager:
     # ---------------------------------------------------------------- control
 
     async def control(self, session_id: str, action: str, **options: Any) -> Session:
+        """Apply a control; ServiceError (a ControlError among them) if it does not fit."""
         session = self.live(session_id)
-        try:
-            if action == "start":
-                if (
-                    not session.running
-                    and self.running_count() >= self.settings.max_running_sessions
-                ):
-                    raise ServiceError(
-                        429,
-                        f"{self.settings.max_running_sessions} sessions are running, the limit; "
-                        "pause or stop one first",
-                    )
-                await session.start()
-            elif action == "pause":
-                await session.pause()
-            elif action == "step":
-                await session.step()
-            elif action == "stop":
-                await session.stop()
-            elif action == "reset":
-                await session.reset()
-            elif action == "speed":
-                session.set_speed(float(options.get("speed", float("nan"))))
-            elif action == "teleop":
-                session.teleop(str(options.get("command", "")))
-            else:
-                raise ServiceError(
-                    422,
-                    f"unknown action {action!r}; use one of {', '.join(CONTROL_ACTIONS)}, speed or teleop",
-                )
-        except ControlError as error:
-            raise ServiceError(error.status, error.detail) from None
+        if action == "start":
+            if not session.running:
+                self.check_room_to_start()
+            await session.start()
+        elif action == "pause":
+            await session.pause()
+        elif action == "step":
+            await session.step()
+        elif action == "stop":
+            await session.stop()
+        elif action == "reset":
+            await session.reset()
+        elif action == "speed":
+            session.set_speed(float(options.get("speed", float("nan"))))
+        elif action == "teleop":
+            session.teleop(str(options.get("command", "")))
+        else:
+            raise ServiceError(
+                422,
+                f"unknown action {action!r}; use one of {', '.join(CONTROL_ACTIONS)}, speed or teleop",
+            )
         return session
 
     async def delete(self, session_id: str) -> None:
@@ -401,12 +369,16 @@ class SessionManager:
         """
 
         async def stop(session: Session) -> None:
-            with contextlib.suppress(Exception):
+            try:
                 if session.running:
                     await session.pause()
                 await session.wait_stopped()
-            with contextlib.suppress(Exception):
+            except Exception:  # the others must still stop, and the database close
+                log.exception("session %s could not be paused at shutdown", session.id)
+            try:
                 await asyncio.to_thread(session.close, "the server is stopping")
+            except (LinkError, OSError):
+                log.warning("session %s: its link did not close cleanly", session.id, exc_info=True)
 
         await asyncio.gather(*(stop(session) for session in list(self._live.values())))
         self._workers.shutdown(wait=True)

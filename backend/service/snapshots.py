@@ -1,14 +1,18 @@
-"""A session's map snapshot: the offline runner's export files, plus a zip of all of them.
+"""A session's map snapshot: the offline runner's export files, a zip of all of them, the stats.
 
 The formats belong to ``backend.export.map_files`` (the same bytes the offline
-runner writes); this module only adds the zip and the download media types.
+runner writes); this module adds the zip, ``stats.json``, the download media types,
+and writes them so that a crash mid-snapshot leaves whole files behind.
 """
 
 from __future__ import annotations
 
 import io
+import json
+import time
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -29,9 +33,31 @@ MEDIA_TYPES = {
     "map.zip": "application/zip",
 }
 ZIP_TIME = (2024, 1, 1, 0, 0, 0)  # fixed, so that equal maps give byte-identical zips
-
-
 QUADTREE_FILE = "map_quadtree.pickle"
+ZIP_FILE = "map.zip"
+STATS_FILE = "stats.json"
+
+
+def write_snapshot(
+    folder: Path, grid: OccupancyGrid, stats: dict[str, Any], *, with_quadtree: bool
+) -> float:
+    """Write the map's downloads, their zip and ``stats`` (JSON-safe) into ``folder``, each
+    file atomic; returns the time it was saved, which ``stats.json`` holds as ``saved_at``.
+
+    Without the quads tree (see :func:`export_files`), one left by an earlier snapshot
+    is removed: no file may be older than the others.
+    """
+    files = export_files(grid, with_quadtree=with_quadtree)
+    if not with_quadtree:
+        (folder / QUADTREE_FILE).unlink(missing_ok=True)
+    for name, data in files.items():
+        write_atomic(folder / name, data)
+    write_atomic(folder / ZIP_FILE, zip_files(files))
+    saved_at = time.time()
+    write_atomic(
+        folder / STATS_FILE, json.dumps({**stats, "saved_at": saved_at}, indent=1).encode()
+    )
+    return saved_at
 
 
 def restore_quadtree(folder: Path) -> bool:

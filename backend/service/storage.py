@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from backend.service.session_state import SessionState
+
 DB_NAME = "ev3slam.sqlite3"
 SCHEMA_VERSION = 1
 
@@ -92,7 +94,7 @@ class SessionRecord:
     world_id: str | None
     log_id: str | None
     settings: dict[str, Any]
-    state: str
+    state: SessionState
     steps: int
     stats: dict[str, Any]
     error: str | None
@@ -208,7 +210,7 @@ class Storage:
                     record.world_id,
                     record.log_id,
                     json.dumps(record.settings),
-                    record.state,
+                    str(record.state),
                     record.steps,
                     json.dumps(record.stats),
                     record.error,
@@ -222,7 +224,7 @@ class Storage:
         self,
         session_id: str,
         *,
-        state: str | None = None,
+        state: SessionState | None = None,
         steps: int | None = None,
         stats: dict[str, Any] | None = None,
         error: str | None = None,
@@ -232,7 +234,7 @@ class Storage:
         """Change the given fields (others stay) and stamp ``updated``."""
         fields: dict[str, Any] = {"updated": time.time()}
         if state is not None:
-            fields["state"] = state
+            fields["state"] = str(state)
         if steps is not None:
             fields["steps"] = steps
         if stats is not None:
@@ -287,7 +289,7 @@ def _session(row: sqlite3.Row) -> SessionRecord:
         world_id=row["world_id"],
         log_id=row["log_id"],
         settings=json.loads(row["settings_json"]),
-        state=row["state"],
+        state=SessionState(row["state"]),
         steps=int(row["steps"]),
         stats=json.loads(row["stats_json"]),
         error=row["error"],

@@ -9,17 +9,21 @@ which then coalesces: there is no queue to grow.
 from __future__ import annotations
 
 import asyncio
-import contextlib
+import logging
 import time
 import weakref
 from collections import OrderedDict
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
+from backend.service.dependencies import Sessions
+from backend.service.errors import ServiceError
 from backend.service.frames import encode_changes, encode_error, parse_client_message
 from backend.service.live_view import Changes, Cursor
 from backend.service.session import Session
-from backend.service.session_manager import ServiceError, SessionManager
+from backend.service.session_manager import SessionManager
+
+log = logging.getLogger(__name__)
 
 router = APIRouter()
 CLOSE_UNKNOWN_SESSION = 4404
@@ -28,8 +32,7 @@ CLOSE_GONE = 4410
 
 
 @router.websocket("/ws/sessions/{session_id}")
-async def session_stream(websocket: WebSocket, session_id: str) -> None:
-    sessions: SessionManager = websocket.app.state.sessions
+async def session_stream(websocket: WebSocket, session_id: str, sessions: Sessions) -> None:
     await websocket.accept()
     session = sessions.get(session_id)
     if session is None:
@@ -52,8 +55,12 @@ async def session_stream(websocket: WebSocket, session_id: str) -> None:
     finally:
         session.unsubscribe(changed)
         sender.cancel()
-        with contextlib.suppress(asyncio.CancelledError, Exception):
+        try:
             await sender
+        except asyncio.CancelledError:
+            pass
+        except Exception:  # e.g. a send to a viewer that had just gone away
+            log.debug("session %s: a viewer's sender ended", session_id, exc_info=True)
 
 
 async def _send_frames(

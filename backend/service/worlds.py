@@ -19,6 +19,7 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from backend.files import write_atomic
+from backend.service.errors import ServiceError
 from backend.service.storage import Storage, WorldRecord, new_id
 from backend.sim.world import (
     BUNDLED_WORLDS_DIR,
@@ -38,13 +39,8 @@ from backend.slam.pose import Pose
 _NAME_RE = re.compile(r"[^A-Za-z0-9 ._-]+")
 
 
-class UploadError(ValueError):
+class UploadError(ServiceError):
     """A world upload that cannot be used; ``status`` is the HTTP status that fits."""
-
-    def __init__(self, status: int, detail: str) -> None:
-        super().__init__(detail)
-        self.status = status
-        self.detail = detail
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,9 @@ rays to one reading per beam with ``measure``: metres, NaN for "no return".
 All randomness comes from the generator passed in, so the owner of the
 generator (the virtual EV3) decides reproducibility.
 
-The IR calibration curve (``proximity_from_distance`` /
-``distance_from_proximity``) is module level on purpose: the real-EV3 link
-turns raw proximity into metres with the same function and constants.
+The EV3 sensors' range limits, the IR calibration curve and their geometry are
+the hardware's, not the simulator's: they live in backend.ev3.sensors, which the
+link to a real EV3 imports too. Here are only the noise models on top.
 """
 
 from __future__ import annotations
@@ -19,49 +19,31 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
+from backend.ev3.sensors import (
+    IR_CURVE_EXPONENT,
+    IR_PROXIMITY_MAX,
+    IR_RANGE_M,
+    ULTRASONIC_MAX_RANGE_M,
+    ULTRASONIC_MIN_RANGE_M,
+    ULTRASONIC_NOISE_SD_M,
+    distance_from_proximity,
+    ir_geometry,
+    ultrasonic_geometry,
+)
+from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 
-# --- EV3 infrared sensor, proximity mode -------------------------------------------------------
+# --- noise of the EV3 infrared sensor, proximity mode -----------------------------------------
 
-IR_RANGE_M = 0.70
-"""Distance at which the EV3 IR sensor's proximity reaches 100 (LEGO: 100 is about 70 cm)."""
-IR_PROXIMITY_MAX = 100
-"""Full scale of the proximity reading; a reading of 100 means "nothing in range"."""
-IR_CURVE_EXPONENT = 0.7
-"""Shape of the calibration curve p = 100 * (d / IR_RANGE_M) ** IR_CURVE_EXPONENT. Below 1 the
-curve is concave: fine resolution up close (about 0.5 cm per unit at 10 cm), coarse far away
-(about 1 cm per unit at 70 cm), as the reflected-intensity sensor behaves. Fit this and
-IR_RANGE_M to measurements of the real sensor."""
 IR_NOISE_NEAR_UNITS = 1.0
 """Standard deviation of the proximity noise close to the sensor, in proximity units."""
 IR_NOISE_FAR_UNITS = 2.0
 """Standard deviation at full range; it grows linearly with the proximity in between."""
 IR_OUTLIER_PROBABILITY = 0.015
-"""Share of readings that are wrong (any value 0-100); the seed saw these on plastic surfaces."""
+"""Share of readings that are wrong (any value 0-100); the student project saw these on plastic
+surfaces."""
 
 
-def proximity_from_distance(distance_m: np.ndarray | float) -> np.ndarray:
-    """The IR calibration curve: noise-free proximity (float, 0-100) for a distance in metres.
-
-    Monotone increasing, saturating at 100 from IR_RANGE_M on; inf and NaN give 100.
-    """
-    d = np.asarray(distance_m, dtype=np.float64)
-    ratio = np.clip(np.where(np.isnan(d), np.inf, d) / IR_RANGE_M, 0.0, 1.0)
-    return IR_PROXIMITY_MAX * ratio**IR_CURVE_EXPONENT
-
-
-def distance_from_proximity(proximity: np.ndarray | float) -> np.ndarray:
-    """Inverse of the calibration curve: metres for a proximity reading, NaN for 100 (no return).
-
-    Exact inverse of :func:`proximity_from_distance` below 100; negative readings count as 0.
-    """
-    p = np.asarray(proximity, dtype=np.float64)
-    ratio = np.clip(p, 0.0, IR_PROXIMITY_MAX) / IR_PROXIMITY_MAX
-    distance = IR_RANGE_M * ratio ** (1.0 / IR_CURVE_EXPONENT)
-    return np.where(np.isnan(p) | (p >= IR_PROXIMITY_MAX), np.nan, distance)
-
-
-# --- the turret that carries the seed's sensor --------------------------------------------------
+# --- the turret that carries the sensor ---------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -116,14 +98,14 @@ class RangeSensor(Protocol):
 
 @dataclass(frozen=True)
 class InfraredProximitySensor:
-    """The EV3 IR sensor in proximity mode on the seed's turret: 36 readings at 10 degrees.
+    """The EV3 IR sensor in proximity mode on the student project's turret: 36 readings at 10 degrees.
 
     Per beam: noise-free proximity from the calibration curve, plus Gaussian noise
     (IR_NOISE_NEAR_UNITS growing to IR_NOISE_FAR_UNITS at full range), a wrong value
     with ``outlier_probability``, rounded to an integer 0-100; 100 is "no return".
     """
 
-    beam_angles_rad: tuple[float, ...] = SEED_TURRET_ANGLES_RAD
+    beam_angles_rad: tuple[float, ...] = TURRET_ANGLES_RAD
     outlier_probability: float = IR_OUTLIER_PROBABILITY
     noise_near_units: float = IR_NOISE_NEAR_UNITS
     noise_far_units: float = IR_NOISE_FAR_UNITS
@@ -132,14 +114,7 @@ class InfraredProximitySensor:
 
     @property
     def geometry(self) -> SensorGeometry:
-        return SensorGeometry(
-            kind="ir",
-            beam_angles_rad=tuple(self.beam_angles_rad),
-            max_range_m=IR_RANGE_M,
-            min_range_m=0.0,
-            noise_sd_m=0.01,  # typical: about 1.5 units at about 1 cm per unit
-            offset_m=self.offset_m,
-        )
+        return ir_geometry(self.beam_angles_rad, self.offset_m)
 
     @property
     def ray_angles_rad(self) -> np.ndarray:
@@ -173,11 +148,6 @@ class InfraredProximitySensor:
         return distance_from_proximity(self.read_proximity(true_ranges_m, rng))
 
 
-ULTRASONIC_MIN_RANGE_M = 0.05
-ULTRASONIC_MAX_RANGE_M = 2.55
-"""The EV3 ultrasonic sensor reports 255 cm when it hears no echo."""
-
-
 @dataclass(frozen=True)
 class UltrasonicSensor:
     """The EV3 ultrasonic sensor on the turret: a wide beam that reports the nearest echo.
@@ -188,10 +158,10 @@ class UltrasonicSensor:
     angle reflects the sound away), is no return; closer than 5 cm reads 5 cm.
     """
 
-    beam_angles_rad: tuple[float, ...] = SEED_TURRET_ANGLES_RAD
+    beam_angles_rad: tuple[float, ...] = TURRET_ANGLES_RAD
     cone_half_angle_rad: float = math.radians(15.0)
     sub_rays: int = 7
-    noise_sd_m: float = 0.01
+    noise_sd_m: float = ULTRASONIC_NOISE_SD_M
     dropout_probability: float = 0.01
     offset_m: tuple[float, float] = (0.0, 0.0)
     turret: TurretTiming = field(default_factory=TurretTiming)
@@ -202,14 +172,7 @@ class UltrasonicSensor:
 
     @property
     def geometry(self) -> SensorGeometry:
-        return SensorGeometry(
-            kind="ultrasonic",
-            beam_angles_rad=tuple(self.beam_angles_rad),
-            max_range_m=ULTRASONIC_MAX_RANGE_M,
-            min_range_m=ULTRASONIC_MIN_RANGE_M,
-            noise_sd_m=self.noise_sd_m,
-            offset_m=self.offset_m,
-        )
+        return ultrasonic_geometry(self.beam_angles_rad, self.noise_sd_m, self.offset_m)
 
     @property
     def ray_angles_rad(self) -> np.ndarray:

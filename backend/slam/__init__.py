@@ -4,7 +4,8 @@ Read it in this order, like a textbook chapter (Thrun, Burgard, Fox,
 *Probabilistic Robotics*):
 
 ``pose``, ``geometry``, ``observation``, ``odometry``
-    poses and SE(2) algebra, the sensor and robot, one step of data, wheel odometry;
+    poses and SE(2) algebra, the sensor and robot with the beams' geometry, one step of
+    data, wheel odometry;
 ``motion_model``
     the odometry motion model with its four noise parameters (ch. 5.4);
 ``tile_map``
@@ -26,7 +27,13 @@ Read it in this order, like a textbook chapter (Thrun, Burgard, Fox,
 ``correlative_matching``, ``pose_graph``, ``loop_closure``
     after the filter: submaps matched by exhaustive search (Olson 2009), a 2-D pose
     graph solved by Gauss-Newton (ch. 11), and the loop closure that joins them;
+``settings``
+    every parameter of the filter, ``SlamSettings``, with the defaults per sensor;
+``live_map``
+    what the live viewers are sent: the tiles and path rows that changed;
+``map_rebuild``
+    the map for the exports, every scan integrated again along the final path;
 ``engine``
-    the Rao-Blackwellized particle filter that ties them together (ch. 13),
-    ``SlamSettings``, ``SlamEngine``, ``SlamEstimate``.
+    the Rao-Blackwellized particle filter that ties them together (ch. 13):
+    ``SlamEngine`` and the ``SlamEstimate`` it returns per scan.
 """

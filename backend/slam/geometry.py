@@ -1,8 +1,10 @@
 """What every layer agrees on about the robot: where its range sensor looks and how it drives.
 
-The log header carries both (DESIGN.md), the simulator is built from them and
+The log header carries both (docs/formats.md), the simulator is built from them and
 the SLAM engine reads the sensor part. Lengths in metres, angles in radians in
-the robot frame (x forward, y left).
+the robot frame (x forward, y left). The beam geometry at the end (where the
+sensor sits and where its beams end, for many poses at once) is what the
+measurement model, the mapping and the wall fit share.
 """
 
 from __future__ import annotations
@@ -11,8 +13,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-SEED_TURRET_ANGLES_RAD: tuple[float, ...] = tuple(math.radians(10.0 * i) for i in range(36))
-"""The seed's scan: 36 readings at 10 degree steps, turret angle 0 looking forward."""
+import numpy as np
+
+TURRET_ANGLES_RAD: tuple[float, ...] = tuple(math.radians(10.0 * i) for i in range(36))
+"""The student project's scan: 36 readings at 10 degree steps, turret angle 0 looking forward."""
 
 
 @dataclass(frozen=True)
@@ -62,7 +66,8 @@ class SensorGeometry:
 
 @dataclass(frozen=True)
 class RobotGeometry:
-    """A differential-drive robot; the default is the seed's EV3 with education-set tyres."""
+    """A differential-drive robot; the default is the student project's EV3 (education-set
+    tyres)."""
 
     wheel_diameter_m: float = 0.056
     axle_track_m: float = 0.12
@@ -87,4 +92,33 @@ class RobotGeometry:
             encoder_counts_per_rev=int(
                 data.get("encoder_counts_per_rev", defaults.encoder_counts_per_rev)
             ),
+        )
+
+
+# ------------------------------------------------------------- beam geometry
+
+
+def sensor_origins(poses: np.ndarray, sensor: SensorGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Map-frame position of the sensor for robot poses ``(N, 3)``; arrays of shape (N,)."""
+    ox, oy = sensor.offset_m
+    cos_t, sin_t = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    return poses[:, 0] + cos_t * ox - sin_t * oy, poses[:, 1] + sin_t * ox + cos_t * oy
+
+
+def beam_endpoints(
+    poses: np.ndarray, sensor: SensorGeometry, ranges_m: np.ndarray, beam_angles_rad: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Endpoints ``(N, B)`` of beams of ``ranges_m`` (B,) from each of ``poses`` (N, 3)."""
+    sx, sy = sensor_origins(poses, sensor)
+    angles = poses[:, 2:3] + beam_angles_rad[None, :]
+    return sx[:, None] + ranges_m * np.cos(angles), sy[:, None] + ranges_m * np.sin(angles)
+
+
+def returned_beams(ranges_m: np.ndarray, sensor: SensorGeometry) -> np.ndarray:
+    """Mask of beams with a usable return (not NaN, within [min_range, max_range))."""
+    with np.errstate(invalid="ignore"):
+        return (
+            np.isfinite(ranges_m)
+            & (ranges_m >= sensor.min_range_m)
+            & (ranges_m < sensor.max_range_m)
         )

@@ -25,21 +25,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from backend.slam.geometry import SensorGeometry
-from backend.slam.occupancy_mapping import beam_endpoints, returned_beams, sensor_origins
+from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams, sensor_origins
 from backend.slam.tile_map import TiledMaps
 
 
 @dataclass(frozen=True)
 class LikelihoodField:
-    """Parameters of the truncated likelihood field."""
+    """Parameters of the truncated likelihood field; the defaults are the EV3's.
 
-    sigma_m: float = 0.015  # spread of the end point around the wall: sensor noise and cell size
+    ``SlamSettings`` says why; ``sigma_m`` and ``occupied_log_odds`` have no default, as they
+    follow from the sensor and the inverse sensor model (``SlamSettings.likelihood_field``)."""
+
+    sigma_m: float  # spread of the end point around the wall: sensor noise and cell size
+    occupied_log_odds: float  # a cell at or above this counts as an obstacle
     window_cells: int = 2  # the nearest obstacle is searched within ± this many cells
     z_rand: float = 0.05  # floor for outliers and unmapped space, relative to z_hit = 1
-    occupied_log_odds: float = 0.5  # a cell at or above this counts as an obstacle
-    max_beams: int = 60
-    gain: float = 1.0
+    max_beams: int = 60  # at most this many evenly spread beams are scored
+    gain: float = 0.2  # scales the sum of the beams' log-likelihoods: < 1 tempers it
     no_return_step_m: float | None = None  # see no_return_log_likelihood; None: off
     no_return_margin_m: float = 0.05  # obstacles this close to the maximum range are excused
 

@@ -29,9 +29,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from backend.slam.correlative_matching import PointField, SearchWindow, correlative_match
-from backend.slam.geometry import SensorGeometry
+from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams
 from backend.slam.motion_model import OdometryMotionModel, decompose
-from backend.slam.occupancy_mapping import beam_endpoints, returned_beams
 from backend.slam.pose import Pose, compose_rows, relative_rows
 from backend.slam.pose_graph import PoseGraph, optimise
 

@@ -15,7 +15,7 @@ motion (Thrun's Table 5.6, variance form):
     var(trans) = alpha3 · trans² + alpha4 · (rot1² + rot2²)
     var(rot2)  = alpha1 · rot2² + alpha2 · trans².
 
-So sqrt(alpha3) is the relative error of a straight drive (0.03 = 3 %),
+So sqrt(alpha3) is the relative error of a straight drive (0.02 = 2 %),
 sqrt(alpha1) the relative error of a turn, sqrt(alpha2) radians of heading
 error per metre, sqrt(alpha4) metres of distance error per radian turned.
 
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from backend.slam.pose import Pose, wrap_angle
+from backend.slam.pose import Pose, wrap_angle, wrap_angles
 
 _STILL_M = 1e-9
 
@@ -60,12 +60,12 @@ def decompose(a: Pose, b: Pose) -> OdometryDelta:
 
 @dataclass(frozen=True)
 class OdometryMotionModel:
-    """Thrun's four noise parameters; the defaults fit the EV3's encoders (a few percent)."""
+    """Thrun's four noise parameters, as variances; the defaults are the EV3's (SlamSettings)."""
 
-    alpha_rot_from_rot: float = 0.05**2  # alpha1
-    alpha_rot_from_trans: float = 0.05**2  # alpha2, rad² per m²
-    alpha_trans_from_trans: float = 0.03**2  # alpha3
-    alpha_trans_from_rot: float = 0.01**2  # alpha4, m² per rad²
+    alpha_rot_from_rot: float = 0.04**2  # alpha1: 4 % error of a turn
+    alpha_rot_from_trans: float = 0.066**2  # alpha2, rad² per m²: 0.066 rad per metre driven
+    alpha_trans_from_trans: float = 0.02**2  # alpha3: 2 % error of a straight drive
+    alpha_trans_from_rot: float = 0.001**2  # alpha4, m² per rad²: 1 mm per radian turned
 
     def variances(self, delta: OdometryDelta) -> tuple[float, float, float]:
         """The analytic variances of (rot1, trans, rot2) for one motion."""
@@ -103,5 +103,5 @@ class OdometryMotionModel:
         moved = np.empty_like(poses)
         moved[:, 0] = poses[:, 0] + trans * np.cos(heading)
         moved[:, 1] = poses[:, 1] + trans * np.sin(heading)
-        moved[:, 2] = np.mod(heading + rot2 + np.pi, 2.0 * np.pi) - np.pi
+        moved[:, 2] = wrap_angles(heading + rot2)
         return moved

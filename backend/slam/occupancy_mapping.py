@@ -5,8 +5,8 @@ cell at its end is occupied"; a beam with no return (NaN) says "free up to the
 sensor's range" and nothing about occupancy. Evidence is added in log-odds,
 ``l = log(p / (1 - p))``, so that independent observations simply add.
 
-Two robustness rules, found in the feasibility prototype (DESIGN.md), keep
-wrong IR readings out of the map:
+Two robustness rules, found in the feasibility prototype (docs/slam_tuning.md), keep wrong IR
+readings out of the map:
 
 * a cell needs two hits before it counts as occupied: ``log_odds_hit`` is
   chosen so that one hit stays below ``occupied_log_odds`` and two exceed it;
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from backend.slam.geometry import SensorGeometry
+from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams, sensor_origins
 from backend.slam.tile_map import TiledMaps, sorted_unique
 
 UNKNOWN_BYTE = 255
@@ -61,23 +61,7 @@ def display_bytes(log_odds_value: np.ndarray) -> np.ndarray:
     return out
 
 
-# ------------------------------------------------------------------ geometry
-
-
-def sensor_origins(poses: np.ndarray, sensor: SensorGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """Map-frame position of the sensor for robot poses ``(N, 3)``; arrays of shape (N,)."""
-    ox, oy = sensor.offset_m
-    cos_t, sin_t = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    return poses[:, 0] + cos_t * ox - sin_t * oy, poses[:, 1] + sin_t * ox + cos_t * oy
-
-
-def beam_endpoints(
-    poses: np.ndarray, sensor: SensorGeometry, ranges_m: np.ndarray, beam_angles_rad: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Endpoints ``(N, B)`` of beams of ``ranges_m`` (B,) from each of ``poses`` (N, 3)."""
-    sx, sy = sensor_origins(poses, sensor)
-    angles = poses[:, 2:3] + beam_angles_rad[None, :]
-    return sx[:, None] + ranges_m * np.cos(angles), sy[:, None] + ranges_m * np.sin(angles)
+# ------------------------------------------------------------- ray traversal
 
 
 def traverse_cells(
@@ -112,16 +96,6 @@ def traverse_cells(
     ix = np.floor(u0[segment] + t_mid * du[segment]).astype(np.int64)
     iy = np.floor(v0[segment] + t_mid * dv[segment]).astype(np.int64)
     return segment, ix, iy
-
-
-def returned_beams(ranges_m: np.ndarray, sensor: SensorGeometry) -> np.ndarray:
-    """Mask of beams with a usable return (not NaN, within [min_range, max_range))."""
-    with np.errstate(invalid="ignore"):
-        return (
-            np.isfinite(ranges_m)
-            & (ranges_m >= sensor.min_range_m)
-            & (ranges_m < sensor.max_range_m)
-        )
 
 
 # ------------------------------------------------------------- integration

@@ -1,8 +1,9 @@
 """Dead reckoning from wheel encoders: the odometry that the motion model takes as input.
 
 The EV3's tacho counts (one count per degree) are the only odometry the robot
-has; the seed guessed motion from elapsed time instead. The same integration
-serves the simulator's link, the real EV3 link and logs that record wheel ticks.
+has; the student project guessed motion from elapsed time instead. The same
+integration serves the simulator's link, the real EV3 link and logs that record
+wheel ticks.
 """
 
 from __future__ import annotations

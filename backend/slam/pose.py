@@ -25,6 +25,11 @@ def wrap_angle(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def wrap_angles(angles_rad: np.ndarray) -> np.ndarray:
+    """:func:`wrap_angle` for an array: every angle folded into [-pi, pi)."""
+    return np.mod(angles_rad + np.pi, 2.0 * np.pi) - np.pi
+
+
 def compose(a: Pose, b: Pose) -> Pose:
     """Return a ⊕ b: the pose b, given in a's frame, expressed in a's parent frame."""
     cos_a, sin_a = math.cos(a.theta), math.sin(a.theta)
@@ -47,7 +52,7 @@ def compose_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
     y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
-    theta = np.mod(a[..., 2] + b[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+    theta = wrap_angles(a[..., 2] + b[..., 2])
     return np.stack([x, y, theta], axis=-1)
 
 
@@ -55,5 +60,5 @@ def relative_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """:func:`relative` for arrays of poses ``(..., 3)`` (rows broadcast against each other)."""
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    theta = np.mod(b[..., 2] - a[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+    theta = wrap_angles(b[..., 2] - a[..., 2])
     return np.stack([c * dx + s * dy, -s * dx + c * dy, theta], axis=-1)

@@ -27,9 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
+from backend.slam.pose import wrap_angles
 
 
 @dataclass
@@ -75,7 +73,7 @@ def _linearise(poses: np.ndarray, graph: PoseGraph) -> tuple[np.ndarray, np.ndar
     local_x, local_y = ci * dx + si * dy, -si * dx + ci * dy
     ex, ey = local_x - z[:, 0], local_y - z[:, 1]
     errors = np.column_stack(
-        [cz * ex + sz * ey, -sz * ex + cz * ey, _wrap(xj[:, 2] - xi[:, 2] - z[:, 2])]
+        [cz * ex + sz * ey, -sz * ex + cz * ey, wrap_angles(xj[:, 2] - xi[:, 2] - z[:, 2])]
     )
     # R_z^T R_i^T, and the derivative of R_i^T (dx, dy) by theta_i.
     rot = np.empty((i.size, 2, 2))
@@ -131,7 +129,7 @@ def optimise(
         step = np.zeros((k, 3))
         step[1:] = np.linalg.solve(h[3:, 3:], -b[3:]).reshape(k - 1, 3)
         x += step
-        x[:, 2] = _wrap(x[:, 2])
+        x[:, 2] = wrap_angles(x[:, 2])
         if np.abs(step).max() < tolerance:
             break
     return x

@@ -3,7 +3,7 @@
 Systematic (low-variance) resampling draws one random offset and N evenly
 spaced pointers into the cumulative weights: a particle of weight w is copied
 floor(N·w) or ceil(N·w) times, never more, never less, so good hypotheses are
-not lost by chance. It is the seed's numpy ``searchsorted`` form.
+not lost by chance. It is the student project's numpy ``searchsorted`` form.
 
 Resampling itself throws information away, so it is done only when the
 effective sample size 1 / Σw² falls below a threshold (half the particles by

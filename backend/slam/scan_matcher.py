@@ -11,7 +11,7 @@ move to the best neighbour if it scores better, otherwise halve the steps;
 stop after a fixed number of rounds. All particles climb at once, each in its
 own map, so a round is one likelihood evaluation of particles x 6 poses.
 
-At the EV3's 36 beams the prototype found it costs 8x and does not help, so
+At the EV3's 36 beams the feasibility prototype found it costs 8x and does not help, so
 the engine enables it (``scan_match_iterations``) only for laser logs.
 """
 
@@ -23,6 +23,7 @@ import numpy as np
 
 from backend.slam.geometry import SensorGeometry
 from backend.slam.likelihood_field import LikelihoodField
+from backend.slam.pose import wrap_angles
 from backend.slam.tile_map import TiledMaps
 
 _MOVES = np.array(
@@ -35,9 +36,9 @@ class ScanMatcher:
     """Hill climbing on the likelihood field, from each particle's sampled pose."""
 
     field: LikelihoodField
-    iterations: int = 8
-    step_xy_m: float = 0.05
-    step_theta_rad: float = 0.03
+    iterations: int  # rounds of hill climbing
+    step_xy_m: float = 0.05  # first step along x and y; halved when no neighbour is better
+    step_theta_rad: float = 0.03  # first step in heading
 
     def refine(
         self,
@@ -64,5 +65,5 @@ class ScanMatcher:
             current[better] = candidates[better, best[better]]
             score[better] = best_score[better]
             steps[~better] *= 0.5
-        current[:, 2] = np.mod(current[:, 2] + np.pi, 2.0 * np.pi) - np.pi
+        current[:, 2] = wrap_angles(current[:, 2])
         return current, score

@@ -16,10 +16,10 @@ table of *references* to tiles in one shared pool:
 The reference table of each map is the leaf level of a quadtree whose root
 grows in any direction: when a write falls outside the root square, a new
 root twice as large is made with the old root as one of its four quadrants
-(the seed's ``extend_map``). Because every leaf sits at the same depth, the
-tree is stored in its implicit form, a dense ``(maps, side, side)`` array of
-tile slots, so that a lookup for all particles x beams is one numpy fancy
-index.
+(the student project's ``extend_map``). Because every leaf sits at the same
+depth, the tree is stored in its implicit form, a dense ``(maps, side, side)``
+array of tile slots, so that a lookup for all particles x beams is one numpy
+fancy index.
 
 Coordinates: cell ``(ix, iy)`` covers ``[ix, ix + 1) x [iy, iy + 1)`` times
 ``resolution_m`` in the map frame (x right, y up). Tile ``(tx, ty)`` holds the

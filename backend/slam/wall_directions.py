@@ -31,8 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from backend.slam.geometry import SensorGeometry
-from backend.slam.occupancy_mapping import beam_endpoints, returned_beams
+from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams
 
 
 @dataclass(frozen=True)
@@ -175,7 +174,14 @@ class WallDirections:
     """Benefit of the doubt: a new map counts as having seen PRIOR_WALLS walls, this share of
     them square, so that the first few odd walls do not switch the prior off."""
 
-    def __init__(self, particles: int, outlier_share: float = 0.1, gain: float = 1.0) -> None:
+    OUTLIER_SHARE = 0.1
+    """Default ``outlier_share``: an odd wall costs at most -log 0.1 = 2.3 in log weight."""
+    GAIN = 1.0
+    """Default ``gain``: the walls weigh in untempered."""
+
+    def __init__(
+        self, particles: int, outlier_share: float = OUTLIER_SHARE, gain: float = GAIN
+    ) -> None:
         self._sum = np.zeros(particles, dtype=np.complex128)
         # How many walls each map has weighed, and how many of them fitted the right angles.
         self._seen = np.zeros(particles)

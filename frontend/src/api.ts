@@ -4,6 +4,7 @@
  */
 
 import type { Stats } from "./protocol";
+import type { SessionState } from "./session_state";
 
 export interface World {
   id: string;
@@ -19,7 +20,8 @@ export interface World {
 }
 
 export type Policy = "wall-follow" | "teleop";
-export type SessionState = "created" | "running" | "paused" | "finished" | "disconnected" | "failed";
+/** What drives a session: the simulator, a replayed log, or a real EV3. */
+export type SessionSource = "sim" | "log" | "ev3";
 
 export interface SessionRequest {
   world_id: string;
@@ -44,7 +46,7 @@ export interface SessionInfo {
     speed?: number;
     max_steps?: number;
     rectilinear_walls?: boolean;
-    source?: "sim" | "log" | "ev3";
+    source?: SessionSource;
     ev3_host?: string | null;
     ev3_port?: number | null;
   } & Record<string, unknown>;

@@ -1,7 +1,10 @@
 /**
  * The run controls: which buttons make sense in which session state, and keyboard teleop
- * (W/A/S/D and the arrow keys, as in the seed's simulator) that stays out of form fields.
+ * (W/A/S/D and the arrow keys, as in the student project's simulator) that stays out of form
+ * fields.
  */
+
+import type { ShownState } from "./session_state";
 
 export type TeleopCommand = "forward" | "back" | "left" | "right" | "stop";
 
@@ -51,7 +54,7 @@ export interface ButtonStates {
 }
 
 /** What each button can do in a session state ("none": no session yet). */
-export function buttonStates(state: string, worldSelected: boolean): ButtonStates {
+export function buttonStates(state: ShownState, worldSelected: boolean): ButtonStates {
   switch (state) {
     case "running":
       return { start: false, pause: true, step: false, reset: true, startLabel: "Start" };

@@ -11,7 +11,15 @@
  * `?bench=1` runs the drawing benchmark instead of the app (see bench.ts).
  */
 
-import { Api, ApiError, type LogSessionRequest, type Policy, type SessionInfo, type World } from "./api";
+import {
+  Api,
+  ApiError,
+  type LogSessionRequest,
+  type Policy,
+  type SessionInfo,
+  type SessionSource,
+  type World,
+} from "./api";
 import { attachCanvasInput } from "./canvas_input";
 import { buttonStates, listenForKeys, type TeleopCommand } from "./controls";
 import { updateDownloads } from "./downloads";
@@ -21,6 +29,7 @@ import { SessionModel } from "./model";
 import type { Frame } from "./protocol";
 import { Renderer } from "./renderer";
 import { LogReplay } from "./replay";
+import { canGoOn, isActive, isHalted, type ShownState } from "./session_state";
 import { formatStats, showStats } from "./stats";
 import { describeLink, type LinkState, SessionStream } from "./stream";
 import { browserSurfaces } from "./tile_cache";
@@ -55,7 +64,7 @@ function watchHealth(indicator: HTMLElement): void {
 }
 
 interface RunSettings {
-  source: "sim" | "log" | "ev3";
+  source: SessionSource;
   world_id: string;
   policy: Policy;
   particles: number;
@@ -75,7 +84,7 @@ class Dashboard {
   session: SessionInfo | null = null;
   private settings: RunSettings | null = null;
   private shownSeq = -2;
-  private shownState = "";
+  private shownState: ShownState | null = null;
   private pollTimer: number | null = null;
   /** After a pause or the end: the snapshot time to see replaced (undefined: not waiting). */
   private finalBaseline: number | null | undefined = undefined;
@@ -171,7 +180,7 @@ class Dashboard {
     });
     this.ev3.onConnect = (target) => this.connectEv3(target);
     this.ev3.onDisconnect = async (id) => {
-      if (this.session?.id === id && ["created", "running", "paused", "disconnected"].includes(this.model.state)) {
+      if (this.session?.id === id && isActive(this.model.state)) {
         this.session = await this.api.control(id, "stop");
       }
     };
@@ -247,11 +256,9 @@ class Dashboard {
   private reusable(wanted: RunSettings | null): boolean {
     const s = this.settings;
     if (this.session === null || s === null || !this.session.live) return false;
-    const state = this.model.state === "connecting" ? this.session.state : this.model.state;
-    if (s.source === "ev3") return ["created", "paused", "disconnected"].includes(state);
-    if (s.source === "log") return ["created", "paused"].includes(state); // a replay resumes
+    if (!canGoOn(this.sessionState(), s.source)) return false;
+    if (s.source !== "sim") return true; // a replay or a robot goes on whatever the Run panel says
     if (wanted === null) return false;
-    if (!["created", "paused"].includes(state)) return false;
     return (
       s.world_id === wanted.world_id &&
       s.policy === wanted.policy &&
@@ -325,8 +332,7 @@ class Dashboard {
     const id = this.session?.id;
     if (id === undefined || !this.session?.live || this.settings?.source === "ev3") return;
     const { speed } = this.runFields();
-    const state = this.model.state === "connecting" ? this.session.state : this.model.state;
-    if (!["created", "running", "paused", "disconnected"].includes(state)) return;
+    if (!isActive(this.sessionState())) return;
     // not behind the busy guard: a speed change must not be lost while a start is in flight
     try {
       this.session = await this.api.setSpeed(id, speed);
@@ -444,7 +450,7 @@ class Dashboard {
       updateDownloads(this.downloads, id, info.snapshot_at !== null, final);
       byId("downloads-hint").hidden = info.snapshot_at !== null;
       if (info.error) this.showSessionError(info.error);
-      again = pending || info.snapshot_at === null || ["running", "created"].includes(info.state);
+      again = pending || info.snapshot_at === null || !isHalted(info.state);
     } catch {
       again = true; // the connection indicator already says when the server is gone
     }
@@ -463,7 +469,7 @@ class Dashboard {
       this.badge.textContent = model.state === "none" ? "no session" : model.state;
       this.badge.dataset["state"] = model.state;
       this.updateButtons();
-      if (["paused", "finished", "failed", "disconnected"].includes(model.state) && this.session !== null) {
+      if (isHalted(model.state) && this.session !== null) {
         // the final snapshot is written when the run pauses or ends: wait for a newer one
         this.finalBaseline = this.session.snapshot_at;
         this.finalPolls = 0;
@@ -473,8 +479,14 @@ class Dashboard {
     }
   }
 
+  /** The shown session's state: the stream's, or the REST record's until the first frame. */
+  private sessionState(): ShownState {
+    if (this.session === null) return "none";
+    return this.model.state === "connecting" ? this.session.state : this.model.state;
+  }
+
   private updateButtons(): void {
-    const state = this.session === null ? "none" : this.model.state === "connecting" ? this.session.state : this.model.state;
+    const state = this.sessionState();
     const s = buttonStates(state, this.worlds.selected !== null);
     const wanted = this.wanted();
     const fresh = wanted !== null && !this.reusable(wanted) && state !== "running";

@@ -5,6 +5,7 @@
  */
 
 import { type Frame, type FrameMeta, type Stats, type WorldPlacement, sectionOf } from "./protocol";
+import type { ShownState } from "./session_state";
 import { type SurfaceFactory, TileCache } from "./tile_cache";
 
 export type Pose3 = [number, number, number];
@@ -39,7 +40,7 @@ export class SessionModel {
   sessionId: string | null = null;
   epoch = -1;
   seq = -1;
-  state = "none";
+  state: ShownState = "none";
   stats: Stats = {};
   step: number | null = null;
   pose: Pose3 | null = null;

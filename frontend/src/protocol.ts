@@ -18,6 +18,8 @@
  * names this reader does not know are kept but ignored by the rest of the dashboard.
  */
 
+import { isSessionState, SESSION_STATES, type SessionState } from "./session_state";
+
 export const MAGIC = "EV3F";
 export const PROTOCOL_VERSION = 1;
 export const HEADER_BYTES = 16;
@@ -84,7 +86,7 @@ export interface FrameMeta {
   session: string;
   seq: number;
   epoch: number;
-  state: string;
+  state: SessionState;
   stats: Stats;
   step: number | null;
   t: number | null;
@@ -132,7 +134,8 @@ function view(buffer: ArrayBuffer, dtype: DType, byteOffset: number, length: num
 /**
  * Parse one frame. `buffer` must be the frame alone, starting at byte 0 of the ArrayBuffer
  * (as a WebSocket with `binaryType = "arraybuffer"` delivers it), so sections can be viewed
- * in place. Throws FrameError for anything malformed.
+ * in place. Throws FrameError for anything malformed, a session state this dashboard does not
+ * know included (its buttons would not know what to offer).
  */
 export function decodeFrame(buffer: ArrayBuffer): Frame {
   if (buffer.byteLength < HEADER_BYTES) {
@@ -211,6 +214,11 @@ export function decodeFrame(buffer: ArrayBuffer): Frame {
   }
   if (type === "error") {
     return { type, version, meta: meta as ErrorMeta, sections };
+  }
+  const state = (meta as { state?: unknown }).state;
+  if (!isSessionState(state)) {
+    const found = state === undefined ? "no session state" : `unknown session state ${JSON.stringify(state)}`;
+    throw new FrameError(`${found}, expected one of ${SESSION_STATES.join(", ")}`);
   }
   return { type, version, meta: meta as FrameMeta, sections };
 }

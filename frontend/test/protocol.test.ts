@@ -7,6 +7,7 @@ import assert from "node:assert/strict";
 import { describe, test } from "node:test";
 
 import { decodeFrame, FrameError, sectionOf } from "../src/protocol";
+import { SESSION_STATES } from "../src/session_state";
 
 interface RawSection {
   name: string;
@@ -129,6 +130,14 @@ describe("decodeFrame", () => {
     assert.equal(frame.sections.get("tile_cells")?.data.length, 0);
   });
 
+  test("every session state is read as itself", () => {
+    for (const state of SESSION_STATES) {
+      const frame = decodeFrame(buildFrame(2, { ...META, state }, []));
+      if (frame.type !== "update") throw new Error(`an update frame, not ${frame.type}`);
+      assert.equal(frame.meta.state, state);
+    }
+  });
+
   test("an error frame has its detail", () => {
     const frame = decodeFrame(buildFrame(3, { type: "error", protocol: 1, detail: "no such session", status: 404 }, []));
     assert.equal(frame.type, "error");
@@ -192,6 +201,12 @@ describe("decodeFrame", () => {
         return buffer;
       },
       /not UTF-8 JSON/,
+    ],
+    ["an unknown session state", () => buildFrame(2, { ...META, state: "sleeping" }, []), /unknown session state "sleeping"/],
+    [
+      "a snapshot without a session state",
+      () => buildFrame(1, { ...META, type: "snapshot", state: undefined }, []),
+      /no session state, expected one of created, running/,
     ],
   ];
   for (const [what, make, message] of invalid) {

@@ -31,8 +31,9 @@ from backend.links.base import LinkError
 from backend.links.ev3_link import AuthenticationError, EV3Link
 from backend.sim.raycast import RayCaster
 from backend.sim.world import load_world
-from backend.slam.engine import SlamEngine, SlamSettings
+from backend.slam.engine import SlamEngine
 from backend.slam.observation import Observation
+from backend.slam.settings import SlamSettings
 
 ROOT = Path(__file__).resolve().parents[2]
 AGENT_DIR = ROOT / "ev3_agent"
@@ -463,7 +464,7 @@ def test_a_silent_half_open_link_stops_the_motors_by_the_dead_man(
         assert wait_for(lambda: bool(agent.stops_after(t_freeze)), timeout_s=3.0)
         stopped_after_s = agent.stops_after(t_freeze)[0] - t_freeze
         # The last ping got through at most one ping interval before the freeze.
-        assert DEADMAN_S - link.ping_interval_s - 0.05 <= stopped_after_s
+        assert DEADMAN_S - link.channel.ping_interval_s - 0.05 <= stopped_after_s
         assert stopped_after_s < DEADMAN_S + STOP_BOUND_S
         assert not agent.hardware.is_moving()
     finally:
@@ -554,7 +555,7 @@ def test_a_move_whose_reply_is_lost_is_not_driven_twice(
         assert observation.odom.x == pytest.approx(0.2, abs=0.01)
         assert link.interrupted_count == 0
         # A message seen before (an old aseq) is skipped, whatever it says.
-        link._handle_line(b'{"type": "odom", "aseq": 1, "counts": [0, 0], "t": 0.0}')
+        link.channel._handle_line(b'{"type": "odom", "aseq": 1, "counts": [0, 0], "t": 0.0}')
         assert link.odometry_pose == observation.odom
     finally:
         link.close()

@@ -12,10 +12,10 @@ import numpy as np
 
 from backend.bench import slam_accuracy as bench
 from backend.sim.world import BUNDLED_WORLDS_DIR, load_world
-from backend.slam.engine import SlamSettings
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.loop_closure import LoopClosureSettings
 from backend.slam.pose import Pose, compose
+from backend.slam.settings import SlamSettings
 
 WORLD = BUNDLED_WORLDS_DIR / "labyrinth.yaml"
 

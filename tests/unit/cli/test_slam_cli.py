@@ -15,11 +15,11 @@ import yaml
 from backend.cli import slam as slam_cli
 from backend.logs.base import LogHeader
 from backend.logs.jsonl import LogWriter
-from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, compose
 
-SENSOR = SensorGeometry("ir", SEED_TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
+SENSOR = SensorGeometry("ir", TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
 
 
 def box_ranges(pose: Pose, half_x: float = 0.45, half_y: float = 0.35) -> list[float | None]:

@@ -171,7 +171,7 @@ LEFT, RIGHT, TURRET = "tacho-motor/motor0", "tacho-motor/motor1", "tacho-motor/m
 SENSOR = "lego-sensor/sensor0"
 
 
-def seed_robot(
+def student_robot(
     tree: FakeSys, *, sensor: str = "ir", turret: bool = True, gyro: bool = False
 ) -> None:
     tree.add_motor(0, "outA", "lego-ev3-l-motor", 1050)
@@ -203,7 +203,7 @@ def never() -> bool:
 
 
 def test_devices_are_detected_and_reported_with_the_battery(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys, gyro=True)
+    student_robot(fake_sys, gyro=True)
     hardware = make_hardware(gyro=True)
     status = hardware.status()
     assert status["battery_v"] == pytest.approx(7.812)
@@ -220,7 +220,7 @@ def test_devices_are_detected_and_reported_with_the_battery(fake_sys: FakeSys) -
 
 
 def test_drive_starts_both_motors_together_and_stop_stops_both(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     hardware = make_hardware()
     fake_sys.writes.clear()
     hardware.drive(300.0, -150.0)
@@ -237,7 +237,7 @@ def test_drive_starts_both_motors_together_and_stop_stops_both(fake_sys: FakeSys
 
 
 def test_a_move_runs_both_wheels_to_their_targets_in_one_go(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     hardware = make_hardware()
     fake_sys.writes.clear()
     assert hardware.run_for_degrees(200.0, 200.0, 360.0, never, threading.RLock()) == "completed"
@@ -261,7 +261,7 @@ def test_a_move_runs_both_wheels_to_their_targets_in_one_go(fake_sys: FakeSys) -
 def test_a_stalled_move_is_reported_and_stopped(
     fake_sys: FakeSys, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     hardware = make_hardware()
     monkeypatch.setattr(fake_sys, "driver", lambda path, command: None)  # the wheels do not turn
     fake_sys.set(LEFT, "state", "running stalled")
@@ -272,7 +272,7 @@ def test_a_stalled_move_is_reported_and_stopped(
 def test_a_cancelled_move_stops_within_a_poll(
     fake_sys: FakeSys, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     hardware = make_hardware()
     monkeypatch.setattr(fake_sys, "driver", lambda path, command: None)
     fake_sys.set(LEFT, "state", "running")
@@ -287,7 +287,7 @@ def test_a_cancelled_move_stops_within_a_poll(
 
 
 def test_a_cancel_before_the_start_never_touches_the_motors(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     hardware = make_hardware()
     fake_sys.writes.clear()
     assert (
@@ -300,7 +300,7 @@ def test_a_cancel_before_the_start_never_touches_the_motors(fake_sys: FakeSys) -
 def test_the_scan_steps_the_turret_by_10_degrees_through_the_circle_and_back(
     fake_sys: FakeSys,
 ) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     fake_sys.turret_reading = lambda position: abs(position) // 10 + 20  # 20, 21, ... per step
     fake_sys.set(SENSOR, "value0", 20)  # the turret starts at 0, no command moves it there
     hardware = make_hardware()
@@ -320,7 +320,7 @@ def test_the_scan_steps_the_turret_by_10_degrees_through_the_circle_and_back(
 
 
 def test_the_turret_gear_ratio_and_direction_scale_the_motor_steps(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     hardware = make_hardware(turret_gear_ratio=3.0, turret_direction=-1, turret_steps=4)
     scan = hardware.scan(never, threading.RLock())
     assert scan is not None
@@ -330,7 +330,7 @@ def test_the_turret_gear_ratio_and_direction_scale_the_motor_steps(fake_sys: Fak
 
 
 def test_a_scan_cancelled_midway_returns_nothing_and_stops_the_turret(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     hardware = make_hardware()
     steps: list[int] = []
 
@@ -344,7 +344,7 @@ def test_a_scan_cancelled_midway_returns_nothing_and_stops_the_turret(fake_sys: 
 
 
 def test_ultrasonic_readings_are_parsed_in_centimetres(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys, sensor="ultrasonic")
+    student_robot(fake_sys, sensor="ultrasonic")
     fake_sys.turret_reading = lambda position: 1234  # one decimal: 123.4 cm
     hardware = make_hardware(sensor="ultrasonic", turret_steps=3)
     scan = hardware.scan(never, threading.RLock())
@@ -353,7 +353,7 @@ def test_ultrasonic_readings_are_parsed_in_centimetres(fake_sys: FakeSys) -> Non
 
 
 def test_a_missing_turret_is_reported_not_fatal(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys, turret=False)
+    student_robot(fake_sys, turret=False)
     hardware = make_hardware()
     status = hardware.status()
     assert status["devices"]["turret_motor"]["found"] is False
@@ -364,7 +364,7 @@ def test_a_missing_turret_is_reported_not_fatal(fake_sys: FakeSys) -> None:
 
 
 def test_inversed_drive_polarity_reaches_both_motors(fake_sys: FakeSys) -> None:
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     make_hardware(drive_polarity="inversed")
     assert fake_sys.read(LEFT, "polarity") == "inversed"
     assert fake_sys.read(RIGHT, "polarity") == "inversed"
@@ -379,10 +379,10 @@ def test_the_agent_drives_the_fake_brick_through_the_link(fake_sys: FakeSys) -> 
 
     import agent_server
 
+    from backend.ev3.sensors import distance_from_proximity
     from backend.links.ev3_link import EV3Link
-    from backend.sim.sensors import distance_from_proximity
 
-    seed_robot(fake_sys)
+    student_robot(fake_sys)
     fake_sys.turret_reading = lambda position: 50
     fake_sys.set(SENSOR, "value0", 50)
     config = agent_config.load_config(None, {"token": "t", "settle_s": 0.001, "host": "127.0.0.1"})

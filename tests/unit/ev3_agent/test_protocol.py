@@ -1,4 +1,4 @@
-"""The agent protocol module: framing, parsing, validation, telemetry numbering, settings."""
+"""The agent protocol module: framing, parsing, validation; and the settings."""
 
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ if str(AGENT_DIR) not in sys.path:
     sys.path.insert(0, str(AGENT_DIR))
 import agent_config  # noqa: E402
 import agent_protocol  # noqa: E402
-import agent_server  # noqa: E402
 from agent_protocol import ProtocolError, parse_message  # noqa: E402
 
 
@@ -99,18 +98,6 @@ def test_an_overlong_line_is_reported_once_and_skipped() -> None:
     assert buffer.feed(b"zz\nok\n") == [b"ok"]
     items = buffer.feed(b"0123456789AB\nfine\n")
     assert isinstance(items[0], ProtocolError) and items[1] == b"fine"
-
-
-def test_telemetry_log_numbers_keeps_and_replays_in_order() -> None:
-    log = agent_server.TelemetryLog(capacity=3)
-    assert log.oldest_aseq() == 1 and log.since(0) == []
-    lines = [log.record({"type": "odom", "counts": [i, i]}) for i in range(5)]
-    assert [json.loads(x)["aseq"] for x in lines] == [1, 2, 3, 4, 5]
-    assert log.last_aseq == 5
-    assert log.oldest_aseq() == 3  # bounded: 1 and 2 are gone
-    assert log.since(3) == lines[3:]
-    assert log.since(0) == lines[2:]
-    assert log.since(5) == []
 
 
 def test_config_merges_defaults_file_and_flags(tmp_path: Path) -> None:

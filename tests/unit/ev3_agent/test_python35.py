@@ -27,7 +27,8 @@ def test_every_agent_file_is_python_3_5_compatible() -> None:
     assert result.returncode == 0, result.stdout + result.stderr
     assert "Target versions not met" not in result.stdout
     sources = sorted(AGENT_DIR.glob("*.py"))
-    assert len(sources) >= 6  # entry point, config, protocol, server, two hardware layers
+    # entry point, config, protocol, channel, server, kinematics, hardware interface and two layers
+    assert len(sources) >= 9
     assert f"Analyzing {len(sources)} files" in result.stdout
 
 
@@ -68,3 +69,23 @@ def test_no_json_loads_on_bytes_and_no_stdlib_newcomers() -> None:
                 assert argument in ("text", "handle.read()"), (
                     f"{path.name}: json.loads({argument}) - decode bytes to str first"
                 )
+
+
+def test_both_hardware_layers_implement_the_whole_interface() -> None:
+    """hardware_base.Hardware documents it; every method there raises NotImplementedError."""
+    tree = {path.stem: ast.parse(path.read_text()) for path in AGENT_DIR.glob("hardware_*.py")}
+
+    def methods(module: str, class_name: str) -> set[str]:
+        for node in ast.walk(tree[module]):
+            if isinstance(node, ast.ClassDef) and node.name == class_name:
+                return {item.name for item in node.body if isinstance(item, ast.FunctionDef)}
+        raise AssertionError(f"{module} has no class {class_name}")
+
+    interface = {name for name in methods("hardware_base", "Hardware") if not name.startswith("_")}
+    assert {"clock_s", "encoder_counts", "drive", "stop", "run_for_degrees", "scan"} <= interface
+    for module, class_name in (
+        ("hardware_ev3dev", "EV3DevHardware"),
+        ("hardware_sim", "SimHardware"),
+    ):
+        missing = interface - methods(module, class_name)
+        assert not missing, f"{class_name} lacks {sorted(missing)}"

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from backend.explore.scan_view import ScanView
-from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose
 
-IR = SensorGeometry(kind="ir", beam_angles_rad=SEED_TURRET_ANGLES_RAD, max_range_m=0.7)
+IR = SensorGeometry(kind="ir", beam_angles_rad=TURRET_ANGLES_RAD, max_range_m=0.7)
 
 
 def view(ranges: dict[int, float]) -> ScanView:

@@ -9,12 +9,12 @@ from backend.explore.policy import run_policy
 from backend.explore.wall_follow import Phase, WallFollowPolicy
 from backend.links.sim_link import open_sim_link
 from backend.sim.world import BUNDLED_WORLDS_DIR, World, load_world
-from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose
 
 WORLDS = sorted(BUNDLED_WORLDS_DIR.glob("*.yaml"))
-IR = SensorGeometry(kind="ir", beam_angles_rad=SEED_TURRET_ANGLES_RAD, max_range_m=0.7)
+IR = SensorGeometry(kind="ir", beam_angles_rad=TURRET_ANGLES_RAD, max_range_m=0.7)
 
 
 def observation(ranges_by_bearing_deg: dict[int, float]) -> Observation:
@@ -88,7 +88,7 @@ def explore(world: World, steps: int, seed: int) -> tuple[np.ndarray, int]:
     policy = WallFollowPolicy(link.sensor, robot_radius_m=link.robot.radius_m)
     truths: list[Pose] = []
     run_policy(link, policy, steps, on_observation=lambda o: truths.append(o.truth))  # type: ignore[arg-type]
-    return np.array([[p.x, p.y] for p in truths]), link.bump_count
+    return np.array([[p.x, p.y] for p in truths]), link.bumps
 
 
 @pytest.mark.parametrize("world_file", WORLDS, ids=[w.stem for w in WORLDS])

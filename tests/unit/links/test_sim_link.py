@@ -51,6 +51,6 @@ def test_with_slip_odometry_and_truth_part_ways() -> None:
 def test_counts_moves_that_end_at_a_wall() -> None:
     link = exact_link()
     link.move(5.0)  # far more than the arena is wide
-    assert link.bump_count == 1
+    assert link.bumps == 1
     ranges = link.scan().ranges_m
     assert np.nanmin(ranges) < 0.1

@@ -19,8 +19,9 @@ from backend.service.frames import (
 )
 from backend.service.live_view import Cursor, LiveView
 from backend.sim.world import BUNDLED_WORLDS_DIR, load_world
-from backend.slam.engine import SlamEngine, SlamEstimate, SlamSettings
+from backend.slam.engine import SlamEngine, SlamEstimate
 from backend.slam.pose import relative
+from backend.slam.settings import SlamSettings
 
 
 def estimates(count: int, seed: int = 0) -> tuple[SlamEngine, list[SlamEstimate]]:

@@ -1,4 +1,5 @@
 import asyncio
+import logging
 import math
 from pathlib import Path
 
@@ -7,9 +8,12 @@ import pytest
 
 from backend.links.base import LinkError
 from backend.logs.open_log import open_log
+from backend.service import snapshots
 from backend.service.config import ServiceSettings
-from backend.service.session import ControlError, Session, SessionConfig
+from backend.service.errors import ControlError
+from backend.service.session import Session
 from backend.service.session_manager import SessionManager
+from backend.service.session_run import SessionConfig
 from backend.service.storage import Storage
 from backend.service.worlds import WorldCatalogue
 
@@ -268,3 +272,90 @@ def test_a_replay_is_paced_by_the_log_times(manager: SessionManager) -> None:
     replay = manager.create(SessionConfig(log_id=live.id, particles=20, max_steps=10, seed=3))
     assert replay.step_blocking() == 0.0  # the first step has nothing before it
     assert replay.step_blocking() == pytest.approx(live.engine.best_trajectory()[1, 0], abs=1e-5)
+
+
+def _tracebacks(caplog: pytest.LogCaptureFixture, session: Session) -> list[logging.LogRecord]:
+    return [r for r in caplog.records if r.exc_info is not None and session.id in r.getMessage()]
+
+
+def test_a_failed_step_logs_its_traceback_and_keeps_the_short_message(
+    manager: SessionManager, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    session = arena(manager)
+    session.step_blocking()
+
+    def broken_update(observation: object) -> None:
+        raise TypeError("an engine bug")
+
+    monkeypatch.setattr(session.engine, "update", broken_update)
+    with caplog.at_level(logging.ERROR):
+        assert session.step_blocking() == 0.0
+    assert (session.state, session.error) == ("failed", "TypeError: an engine bug")
+    record = manager.storage.get_session(session.id)
+    assert record is not None and record.error == "TypeError: an engine bug"
+    (logged,) = _tracebacks(caplog, session)
+    assert logged.exc_info is not None and logged.exc_info[0] is TypeError
+
+
+def test_a_final_map_that_cannot_be_saved_is_logged_and_said(
+    manager: SessionManager, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    session = arena(manager, max_steps=1)
+
+    def full_disk(*args: object, **kwargs: object) -> float:
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(snapshots, "write_snapshot", full_disk)
+    with caplog.at_level(logging.ERROR):
+        session.step_blocking()
+    assert session.state == "finished"
+    assert session.error == "the final map could not be saved: No space left on device"
+    (logged,) = _tracebacks(caplog, session)
+    assert logged.exc_info is not None and logged.exc_info[0] is OSError
+
+
+def test_a_failure_in_the_run_loop_fails_the_session_and_is_logged(
+    manager: SessionManager, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    session = arena(manager, max_steps=100_000)
+
+    def full_disk(*args: object, **kwargs: object) -> float:
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(snapshots, "write_snapshot", full_disk)  # the periodic snapshot fails
+
+    async def scenario() -> None:
+        await session.start()
+        for _ in range(500):
+            if session.state != "running":
+                break
+            await asyncio.sleep(0.01)
+        await session.wait_stopped()
+
+    with caplog.at_level(logging.ERROR):
+        asyncio.run(scenario())
+    assert (session.state, session.error) == ("failed", "OSError: No space left on device")
+    logged = _tracebacks(caplog, session)
+    assert [r.exc_info[0] for r in logged if r.exc_info] == [OSError, OSError]  # loop, snapshot
+
+
+class ClocklessLink:
+    """A link to a robot that keeps its own time, as a real EV3 does."""
+
+    def __init__(self, inner: object) -> None:
+        self.inner = inner
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.inner, name)
+
+    @property
+    def robot_time_s(self) -> None:
+        return None
+
+
+def test_a_robot_without_a_clock_to_read_is_not_paced(manager: SessionManager) -> None:
+    session = arena(manager, max_steps=50)
+    assert session.step_blocking() > 0  # the virtual EV3's scan and moves take robot time
+    session.source.link = ClocklessLink(session.source.link)  # type: ignore[assignment]
+    assert session.step_blocking() == 0.0
+    assert (session.state, session.steps) == ("created", 2)

@@ -11,8 +11,8 @@ from starlette.websockets import WebSocketDisconnect
 from backend.service.app import create_app
 from backend.service.config import ServiceSettings
 from backend.service.frames import Frame, decode_frame
-from backend.service.session import SessionConfig
 from backend.service.session_manager import SessionManager
+from backend.service.session_run import SessionConfig
 from backend.service.storage import Storage
 from backend.service.websocket import _send_frames
 from backend.service.worlds import WorldCatalogue

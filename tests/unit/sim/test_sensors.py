@@ -1,4 +1,4 @@
-"""Sensor models: the IR calibration curve, noise statistics, cones, range limits, the factory."""
+"""Sensor models: noise statistics, cones, range limits, the factory (the IR curve: tests/unit/ev3)."""
 
 from __future__ import annotations
 
@@ -7,52 +7,22 @@ import math
 import numpy as np
 import pytest
 
-from backend.sim import sensors
+from backend.ev3.sensors import proximity_from_distance
 from backend.sim.sensors import (
-    IR_RANGE_M,
     InfraredProximitySensor,
     Lidar,
     TurretTiming,
     UltrasonicSensor,
-    distance_from_proximity,
     make_sensor,
-    proximity_from_distance,
 )
-from backend.slam.geometry import SEED_TURRET_ANGLES_RAD
+from backend.slam.geometry import TURRET_ANGLES_RAD
 
 
 def rng(seed: int = 0) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(seed))
 
 
-# --- IR calibration curve ----------------------------------------------------------------------
-
-
-def test_ir_curve_end_points_and_shape() -> None:
-    assert float(proximity_from_distance(0.0)) == 0.0
-    assert float(proximity_from_distance(IR_RANGE_M)) == pytest.approx(100.0)
-    assert float(proximity_from_distance(2.0)) == 100.0
-    assert float(proximity_from_distance(np.inf)) == 100.0
-    # p = 100 * (d / 0.7) ** 0.7: at 35 cm, 100 * 0.5 ** 0.7 = 61.56, not the linear 50.
-    assert float(proximity_from_distance(0.35)) == pytest.approx(61.5572, abs=1e-3)
-
-
-def test_ir_curve_is_monotone_and_invertible() -> None:
-    d = np.linspace(0.0, 0.69, 500)
-    p = proximity_from_distance(d)
-    assert np.all(np.diff(p) > 0)
-    assert np.all((p >= 0) & (p <= 100))
-    np.testing.assert_allclose(distance_from_proximity(p), d, atol=1e-12)
-    readings = np.arange(0, 100)
-    distances = distance_from_proximity(readings)
-    assert np.all(np.diff(distances) > 0)
-    np.testing.assert_allclose(proximity_from_distance(distances), readings, atol=1e-9)
-
-
-def test_ir_full_scale_reading_means_no_return() -> None:
-    assert np.isnan(distance_from_proximity(100))
-    assert np.isnan(distance_from_proximity(np.nan))
-    assert float(distance_from_proximity(-3)) == 0.0
+# --- IR sensor model ---------------------------------------------------------------------------
 
 
 def test_ir_readings_are_integers_in_range_and_nan_beyond_range() -> None:
@@ -100,7 +70,7 @@ def test_ir_geometry_and_scan_duration() -> None:
     geometry = sensor.geometry
     assert geometry.kind == "ir"
     assert geometry.beam_count == 36
-    assert geometry.beam_angles_rad == SEED_TURRET_ANGLES_RAD
+    assert geometry.beam_angles_rad == TURRET_ANGLES_RAD
     assert geometry.max_range_m == pytest.approx(0.70)
     # 36 readings * 0.05 s settle + 350 deg at 180 deg/s + 350 deg back at 360 deg/s.
     assert sensor.scan_duration_s == pytest.approx(36 * 0.05 + 350 / 180 + 350 / 360)
@@ -206,8 +176,3 @@ def test_same_generator_state_gives_same_readings() -> None:
         c = sensor.measure(true, rng(12))
         np.testing.assert_array_equal(a, b)
         assert not np.array_equal(a, c, equal_nan=True)
-
-
-def test_curve_constants_are_public_for_the_real_ev3_link() -> None:
-    for name in ("IR_RANGE_M", "IR_CURVE_EXPONENT", "IR_PROXIMITY_MAX"):
-        assert hasattr(sensors, name)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, compose
 
@@ -67,7 +67,7 @@ def make_room() -> Room:
     return Room(walls, ORIGIN_M, RES_M)
 
 
-IR_SENSOR = SensorGeometry("ir", SEED_TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
+IR_SENSOR = SensorGeometry("ir", TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
 
 
 def make_run(

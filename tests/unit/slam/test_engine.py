@@ -8,10 +8,11 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from backend.slam.engine import SlamEngine, SlamSettings
+from backend.slam.engine import SlamEngine
 from backend.slam.geometry import SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose
+from backend.slam.settings import SlamSettings
 
 
 def position_errors(engine: SlamEngine, run: list[Observation]) -> tuple[np.ndarray, np.ndarray]:

@@ -101,13 +101,13 @@ def test_no_return_evidence_penalises_a_wall_across_a_silent_beam() -> None:
     # Map 1 has a wall 0.3 m ahead (x = 0.30 ... 0.31), map 0 is empty.
     ys = np.arange(-20, 21)
     maps.add(np.ones(ys.size, dtype=np.int64), np.full(ys.size, 30), ys, 2.0)
-    field = LikelihoodField(occupied_log_odds=1.0, no_return_step_m=0.015)
+    field = LikelihoodField(sigma_m=0.015, occupied_log_odds=1.0, no_return_step_m=0.015)
     ranges = np.full(len(SENSOR.beam_angles_rad), np.nan)  # nothing seen anywhere
     ll = field.no_return_log_likelihood(maps, np.array([0, 1]), np.zeros((2, 3)), ranges, SENSOR)
     assert ll[0] == 0.0
     assert ll[1] == pytest.approx(field.gain * math.log(field.z_rand))  # only the beam at 0 deg
     # Off by default; on, it adds to the end-point score.
-    assert LikelihoodField(occupied_log_odds=1.0).log_likelihood(
+    assert LikelihoodField(sigma_m=0.015, occupied_log_odds=1.0).log_likelihood(
         maps, np.array([1]), np.zeros((1, 3)), ranges, SENSOR
     ).tolist() == [0.0]
     assert field.log_likelihood(maps, np.array([1]), np.zeros((1, 3)), ranges, SENSOR)[0] < 0

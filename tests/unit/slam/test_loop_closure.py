@@ -12,11 +12,12 @@ from PIL import Image, ImageDraw
 
 from backend.sim.raycast import RayCaster
 from backend.sim.world import world_from_image
-from backend.slam.engine import SlamSettings
-from backend.slam.geometry import SEED_TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.loop_closure import LoopCloser
+from backend.slam.pose import wrap_angles
+from backend.slam.settings import SlamSettings
 
-SENSOR = SensorGeometry("ir", SEED_TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
+SENSOR = SensorGeometry("ir", TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
 MOTION = SlamSettings().motion_model()  # the engine's, which the sequential weight is set for
 
 
@@ -65,7 +66,7 @@ def in_start_frame(poses: np.ndarray) -> np.ndarray:
     x0, y0, t0 = poses[0]
     c, s = math.cos(t0), math.sin(t0)
     dx, dy = poses[:, 0] - x0, poses[:, 1] - y0
-    theta = np.mod(poses[:, 2] - t0 + np.pi, 2 * np.pi) - np.pi
+    theta = wrap_angles(poses[:, 2] - t0)
     return np.column_stack([c * dx + s * dy, -s * dx + c * dy, theta])
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from backend.slam.motion_model import OdometryDelta, OdometryMotionModel, decompose
-from backend.slam.pose import Pose, compose
+from backend.slam.pose import Pose, compose, wrap_angles
 
 
 def test_decompose_recovers_rotation_translation_rotation() -> None:
@@ -46,7 +46,7 @@ def test_sample_mean_and_spread_match_the_analytic_variances() -> None:
     dx, dy = moved[:, 0] - 1.0, moved[:, 1] + 1.0
     trans = np.hypot(dx, dy)
     rot1 = np.arctan2(dy, dx) - 0.5
-    rot2 = np.mod(moved[:, 2] - 0.5 - rot1 + np.pi, 2 * np.pi) - np.pi
+    rot2 = wrap_angles(moved[:, 2] - 0.5 - rot1)
     for samples, mean, var in ((rot1, 0.3, var_r1), (trans, 0.5, var_t), (rot2, -0.2, var_r2)):
         se = math.sqrt(var / n)
         assert abs(samples.mean() - mean) < 5 * se

@@ -3,7 +3,15 @@ import math
 import numpy as np
 import pytest
 
-from backend.slam.pose import Pose, compose, compose_rows, relative, relative_rows, wrap_angle
+from backend.slam.pose import (
+    Pose,
+    compose,
+    compose_rows,
+    relative,
+    relative_rows,
+    wrap_angle,
+    wrap_angles,
+)
 
 
 @pytest.mark.parametrize(
@@ -17,6 +25,17 @@ from backend.slam.pose import Pose, compose, compose_rows, relative, relative_ro
 )
 def test_wrap_angle_folds_into_half_open_interval(angle: float, expected: float) -> None:
     assert wrap_angle(angle) == pytest.approx(expected)
+
+
+def test_wrap_angles_folds_every_angle_as_wrap_angle_does() -> None:
+    angles = np.array([0.0, math.pi / 2, 3 * math.pi / 2, -3 * math.pi, math.pi, 7.5, -0.1])
+    wrapped = wrap_angles(angles)
+    assert wrapped.shape == angles.shape
+    assert ((wrapped >= -math.pi) & (wrapped < math.pi)).all()
+    np.testing.assert_allclose(wrapped, [wrap_angle(float(a)) for a in angles], atol=1e-12)
+    np.testing.assert_allclose(
+        wrapped[[1, 2, 3, 4]], [math.pi / 2, -math.pi / 2, -math.pi, -math.pi]
+    )
 
 
 def test_compose_moves_forward_along_heading() -> None:

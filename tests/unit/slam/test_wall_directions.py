@@ -7,10 +7,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from backend.slam.engine import SlamEngine, SlamSettings
+from backend.slam.engine import SlamEngine
 from backend.slam.geometry import SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose
+from backend.slam.settings import SlamSettings
 from backend.slam.wall_directions import WallDirections, WallSegments, wall_segments
 
 from .conftest import Room

@@ -1,0 +1,37 @@
+"""The states of a session and which controls may leave them.
+
+A ``str`` enum, so the REST answers, the WebSocket frames and the SQLite rows hold the
+same plain strings (``"running"``) as the values here.
+
+    created ──start──> running ──pause──> paused ──start──> running
+       │                  │                  │
+       └─step─> paused    └─(by itself)──> finished | disconnected | failed
+
+Every active state (created, running, paused, disconnected) can stop (-> finished); a
+step or a run ends by itself at the step limit, when the policy is done, when a replay
+runs out (finished), when the robot goes away (disconnected: it can be started again)
+or on an error (failed). Reset takes any state back to created.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class SessionState(StrEnum):
+    CREATED = "created"
+    RUNNING = "running"
+    PAUSED = "paused"
+    FINISHED = "finished"
+    DISCONNECTED = "disconnected"
+    FAILED = "failed"
+
+    @property
+    def active(self) -> bool:
+        """A run can go on from here; finished and failed sessions only reset."""
+        return self not in (SessionState.FINISHED, SessionState.FAILED)
+
+    @property
+    def can_start(self) -> bool:
+        """``start`` and ``step`` may leave this state: every active one but running."""
+        return self.active and self is not SessionState.RUNNING
