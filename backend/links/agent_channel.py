@@ -24,6 +24,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
 from backend.links.base import LinkError
@@ -41,6 +42,19 @@ Context = TypeVar("Context")
 
 class AuthenticationError(LinkError):
     """The agent refused us (wrong token, other protocol version, busy): retrying will not help."""
+
+
+@dataclass(frozen=True)
+class ChannelTiming:
+    """How long the channel waits for the agent, and how often it checks on it (seconds)."""
+
+    connect_timeout_s: float = 5.0  # the first connection, and each TCP connect
+    reconnect_timeout_s: float = 10.0  # a request waits this long for a dropped line to return
+    command_timeout_s: float = 60.0  # a command's terminal reply
+    ping_interval_s: float = 0.25
+    liveness_timeout_s: float = 2.0  # silence after which the line counts as dropped
+    backoff_initial_s: float = 0.05  # reconnect attempts, doubling up to backoff_max_s
+    backoff_max_s: float = 2.0
 
 
 class AgentChannel(Generic[Context]):
@@ -66,13 +80,7 @@ class AgentChannel(Generic[Context]):
         on_message: Callable[[dict[str, Any]], Context],
         on_connection_change: Callable[[bool, str | None], None] | None = None,
         client_id: str | None = None,
-        connect_timeout_s: float = 5.0,
-        reconnect_timeout_s: float = 10.0,
-        command_timeout_s: float = 60.0,
-        ping_interval_s: float = 0.25,
-        liveness_timeout_s: float = 2.0,
-        backoff_initial_s: float = 0.05,
-        backoff_max_s: float = 2.0,
+        timing: ChannelTiming = ChannelTiming(),
     ) -> None:
         """Does not connect yet: :meth:`connect` does."""
         self.on_welcome = on_welcome
@@ -81,13 +89,7 @@ class AgentChannel(Generic[Context]):
         self.host, self.port = host, int(port)
         self._token = token
         self.client_id = client_id or uuid.uuid4().hex
-        self.connect_timeout_s = connect_timeout_s
-        self.reconnect_timeout_s = reconnect_timeout_s
-        self.command_timeout_s = command_timeout_s
-        self.ping_interval_s = ping_interval_s
-        self.liveness_timeout_s = liveness_timeout_s
-        self.backoff_initial_s = backoff_initial_s
-        self.backoff_max_s = backoff_max_s
+        self.timing = timing
 
         self._cond = threading.Condition()
         self._send_lock = threading.Lock()
@@ -117,7 +119,7 @@ class AgentChannel(Generic[Context]):
     def connect(self) -> None:
         """Connect now (LinkError if the agent cannot be reached within connect_timeout_s),
         then keep the line alive with pings until :meth:`close`."""
-        self._connect_with_retries(self.connect_timeout_s)
+        self._connect_with_retries(self.timing.connect_timeout_s)
         pinger = threading.Thread(target=self._ping_loop, name="ev3-ping", daemon=True)
         pinger.start()
 
@@ -144,9 +146,9 @@ class AgentChannel(Generic[Context]):
 
         Returns the reply and what ``on_message`` returned for it.
         """
-        timeout_s = self.command_timeout_s if timeout_s is None else timeout_s
+        timeout_s = self.timing.command_timeout_s if timeout_s is None else timeout_s
         wait_down_s = (
-            self.reconnect_timeout_s if reconnect_timeout_s is None else reconnect_timeout_s
+            self.timing.reconnect_timeout_s if reconnect_timeout_s is None else reconnect_timeout_s
         )
         with self._cond:
             if self._closed:
@@ -194,7 +196,7 @@ class AgentChannel(Generic[Context]):
 
     def _connect_with_retries(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
-        backoff_s = self.backoff_initial_s
+        backoff_s = self.timing.backoff_initial_s
         while True:
             try:
                 self._connect_once()
@@ -208,10 +210,12 @@ class AgentChannel(Generic[Context]):
                         f"cannot reach the EV3 agent at {self.host}:{self.port}: {error}"
                     ) from error
             time.sleep(backoff_s)
-            backoff_s = min(2.0 * backoff_s, self.backoff_max_s)
+            backoff_s = min(2.0 * backoff_s, self.timing.backoff_max_s)
 
     def _connect_once(self) -> None:
-        sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
+        sock = socket.create_connection(
+            (self.host, self.port), timeout=self.timing.connect_timeout_s
+        )
         try:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             hello: dict[str, Any] = {
@@ -223,7 +227,7 @@ class AgentChannel(Generic[Context]):
             if self._agent_id is not None:
                 hello["resume_from"] = self._last_aseq
             sock.sendall((json.dumps(hello) + "\n").encode())
-            welcome, leftover = _read_first_line(sock, self.connect_timeout_s)
+            welcome, leftover = _read_first_line(sock, self.timing.connect_timeout_s)
         except BaseException:
             _close_socket(sock)
             raise
@@ -287,7 +291,7 @@ class AgentChannel(Generic[Context]):
             threading.Thread(target=self._reconnect_loop, name="ev3-reconnect", daemon=True).start()
 
     def _reconnect_loop(self) -> None:
-        backoff_s = self.backoff_initial_s
+        backoff_s = self.timing.backoff_initial_s
         try:
             while not self._closed:
                 try:
@@ -302,7 +306,7 @@ class AgentChannel(Generic[Context]):
                 except (OSError, LinkError) as error:
                     self.last_error = f"reconnecting: {error}"
                 time.sleep(backoff_s)
-                backoff_s = min(2.0 * backoff_s, self.backoff_max_s)
+                backoff_s = min(2.0 * backoff_s, self.timing.backoff_max_s)
         finally:
             with self._cond:
                 self._reconnecting = False
@@ -317,11 +321,11 @@ class AgentChannel(Generic[Context]):
 
     def _ping_loop(self) -> None:
         while not self._closed:
-            time.sleep(self.ping_interval_s)
+            time.sleep(self.timing.ping_interval_s)
             sock = self._sock
             if sock is None:
                 continue
-            if time.monotonic() - self._last_rx_s > self.liveness_timeout_s:
+            if time.monotonic() - self._last_rx_s > self.timing.liveness_timeout_s:
                 self._drop(sock, "the agent stopped answering")
                 continue
             self._send({"type": "ping"})

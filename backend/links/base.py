@@ -77,3 +77,19 @@ class RobotLink(Protocol):
     def close(self) -> None:
         """Release the robot; the link is unusable afterwards."""
         ...
+
+
+class NoHardwareHealth:
+    """The health of a link with no physical robot to lose (the simulator, a replay): always
+    connected, never an error, nothing to report."""
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+    @property
+    def last_error(self) -> str | None:
+        return None
+
+    def robot_report(self) -> dict[str, Any] | None:
+        return None

@@ -32,6 +32,7 @@ from backend.links.agent_channel import (
     PROTOCOL_VERSION,
     AgentChannel,
     AuthenticationError,
+    ChannelTiming,
 )
 from backend.links.base import LinkError
 from backend.slam.geometry import RobotGeometry, SensorGeometry
@@ -43,6 +44,7 @@ __all__ = [
     "DEFAULT_AGENT_PORT",
     "PROTOCOL_VERSION",
     "AuthenticationError",
+    "ChannelTiming",
     "EV3Link",
     "EV3Status",
     "ranges_from_raw",
@@ -70,16 +72,11 @@ class EV3Link:
         token: str,
         *,
         client_id: str | None = None,
-        connect_timeout_s: float = 5.0,
-        reconnect_timeout_s: float = 10.0,
-        command_timeout_s: float = 60.0,
-        ping_interval_s: float = 0.25,
-        liveness_timeout_s: float = 2.0,
-        backoff_initial_s: float = 0.05,
-        backoff_max_s: float = 2.0,
+        timing: ChannelTiming = ChannelTiming(),
         on_connection_change: Callable[[bool, str | None], None] | None = None,
     ) -> None:
-        """Connects at once (LinkError if the agent cannot be reached within connect_timeout_s).
+        """Connects at once (LinkError if the agent cannot be reached within
+        ``timing.connect_timeout_s``).
 
         ``on_connection_change(connected, reason)`` is called from a background thread
         whenever the link goes down or comes back, so a session can pause and say why.
@@ -102,13 +99,7 @@ class EV3Link:
             on_message=self._take_message,
             on_connection_change=on_connection_change,
             client_id=client_id,
-            connect_timeout_s=connect_timeout_s,
-            reconnect_timeout_s=reconnect_timeout_s,
-            command_timeout_s=command_timeout_s,
-            ping_interval_s=ping_interval_s,
-            liveness_timeout_s=liveness_timeout_s,
-            backoff_initial_s=backoff_initial_s,
-            backoff_max_s=backoff_max_s,
+            timing=timing,
         )
         self.channel.connect()
 

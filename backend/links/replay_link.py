@@ -7,16 +7,14 @@
 
 from __future__ import annotations
 
-from typing import Any
-
-from backend.links.base import LinkError
+from backend.links.base import LinkError, NoHardwareHealth
 from backend.logs.base import RecordedLog
 from backend.slam.geometry import RobotGeometry, SensorGeometry
 from backend.slam.observation import Observation
 
 
-class ReplayLink:
-    """A RobotLink over a RecordedLog."""
+class ReplayLink(NoHardwareHealth):
+    """A RobotLink over a RecordedLog; running out of steps is an error of ``scan``."""
 
     def __init__(self, log: RecordedLog) -> None:
         self._log = log
@@ -33,15 +31,6 @@ class ReplayLink:
         return self._robot
 
     @property
-    def connected(self) -> bool:
-        """A log is always at hand; running out of steps is an error of ``scan``."""
-        return True
-
-    @property
-    def last_error(self) -> str | None:
-        return None
-
-    @property
     def bumps(self) -> int:
         """A log does not say which moves ended at a wall."""
         return 0
@@ -50,10 +39,6 @@ class ReplayLink:
     def robot_time_s(self) -> float | None:
         """The time of the last replayed observation; None before the first."""
         return self._last_t_s
-
-    def robot_report(self) -> dict[str, Any] | None:
-        """No physical robot to report on."""
-        return None
 
     def scan(self) -> Observation:
         """The next logged step; LogFormatError passes through with its line number."""

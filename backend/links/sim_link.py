@@ -9,10 +9,9 @@ world coordinates, comes with every observation.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
+from backend.links.base import NoHardwareHealth
 from backend.sim.ev3 import VirtualEV3
 from backend.sim.sensors import make_sensor
 from backend.sim.world import World
@@ -21,7 +20,7 @@ from backend.slam.observation import Observation
 from backend.slam.odometry import WheelOdometry
 
 
-class SimLink:
+class SimLink(NoHardwareHealth):
     """A RobotLink over a VirtualEV3."""
 
     def __init__(self, ev3: VirtualEV3) -> None:
@@ -42,22 +41,9 @@ class SimLink:
         return self.ev3.robot
 
     @property
-    def connected(self) -> bool:
-        """The virtual robot is always there."""
-        return True
-
-    @property
-    def last_error(self) -> str | None:
-        return None
-
-    @property
     def robot_time_s(self) -> float:
         """The virtual EV3's clock, which moves only as fast as its commands take."""
         return self.ev3.time_s
-
-    def robot_report(self) -> dict[str, Any] | None:
-        """No physical robot to report on."""
-        return None
 
     def scan(self) -> Observation:
         t = self.ev3.time_s

@@ -90,18 +90,8 @@ class SessionOut(BaseModel):
     @classmethod
     def of(cls, record: SessionRecord, live: bool) -> SessionOut:
         return cls(
-            id=record.id,
-            world_id=record.world_id,
-            log_id=record.log_id,
-            state=record.state,
-            steps=record.steps,
-            settings=record.settings,
-            stats=record.stats,
-            error=record.error,
+            **vars(record),
             live=live,
-            snapshot_at=record.snapshot_at,
-            created=record.created,
-            updated=record.updated,
             websocket_url=f"/ws/sessions/{record.id}",
             downloads={name: f"/api/sessions/{record.id}/{name}" for name in DOWNLOADS},
         )

@@ -32,18 +32,7 @@ class WorldOut(BaseModel):
 
     @classmethod
     def of(cls, info: WorldInfo) -> WorldOut:
-        return cls(
-            id=info.id,
-            name=info.name,
-            source=info.source,
-            resolution_m=info.resolution_m,
-            origin=info.origin,
-            width_px=info.width_px,
-            height_px=info.height_px,
-            start=(info.start.x, info.start.y, info.start.theta),
-            image_url=f"/api/worlds/{info.id}/image",
-            created=info.created,
-        )
+        return cls(**vars(info), image_url=f"/api/worlds/{info.id}/image")
 
 
 class CreatedOut(BaseModel):

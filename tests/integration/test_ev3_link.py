@@ -27,6 +27,7 @@ import pytest
 
 from backend.explore.policy import run_policy
 from backend.explore.registry import make_policy
+from backend.links.agent_channel import ChannelTiming
 from backend.links.base import LinkError
 from backend.links.ev3_link import AuthenticationError, EV3Link
 from backend.sim.raycast import RayCaster
@@ -350,7 +351,7 @@ def test_a_wrong_token_is_refused_and_the_connection_closed(agent: InProcessAgen
     assert agent.hardware.encoder_counts() == (0, 0)  # nothing moved
 
     with pytest.raises(AuthenticationError, match="bad_token"):
-        EV3Link("127.0.0.1", agent.port, "wrong", connect_timeout_s=2.0)
+        EV3Link("127.0.0.1", agent.port, "wrong", timing=ChannelTiming(connect_timeout_s=2.0))
 
     link = EV3Link("127.0.0.1", agent.port, TOKEN)  # the agent still serves the right token
     assert link.connected
@@ -433,7 +434,7 @@ def test_duplicate_commands_are_acknowledged_but_not_applied(agent: InProcessAge
 def test_cutting_the_connection_mid_drive_stops_the_motors_within_half_a_second(
     agent: InProcessAgent, proxy: Proxy
 ) -> None:
-    link = EV3Link("127.0.0.1", proxy.port, TOKEN, reconnect_timeout_s=0.5)
+    link = EV3Link("127.0.0.1", proxy.port, TOKEN, timing=ChannelTiming(reconnect_timeout_s=0.5))
     try:
         link.drive(200.0, 200.0)
         assert wait_for(lambda: agent.hardware.encoder_counts()[0] > 20)
@@ -455,7 +456,7 @@ def test_cutting_the_connection_mid_drive_stops_the_motors_within_half_a_second(
 def test_a_silent_half_open_link_stops_the_motors_by_the_dead_man(
     agent: InProcessAgent, proxy: Proxy
 ) -> None:
-    link = EV3Link("127.0.0.1", proxy.port, TOKEN, liveness_timeout_s=5.0)
+    link = EV3Link("127.0.0.1", proxy.port, TOKEN, timing=ChannelTiming(liveness_timeout_s=5.0))
     try:
         link.drive(150.0, -150.0)
         time.sleep(1.5 * DEADMAN_S)  # the link's pings keep the drive alive
@@ -464,7 +465,7 @@ def test_a_silent_half_open_link_stops_the_motors_by_the_dead_man(
         assert wait_for(lambda: bool(agent.stops_after(t_freeze)), timeout_s=3.0)
         stopped_after_s = agent.stops_after(t_freeze)[0] - t_freeze
         # The last ping got through at most one ping interval before the freeze.
-        assert DEADMAN_S - link.channel.ping_interval_s - 0.05 <= stopped_after_s
+        assert DEADMAN_S - link.channel.timing.ping_interval_s - 0.05 <= stopped_after_s
         assert stopped_after_s < DEADMAN_S + STOP_BOUND_S
         assert not agent.hardware.is_moving()
     finally:

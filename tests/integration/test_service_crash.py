@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from backend.export.map_files import FILE_NAMES
+
 SNAPSHOT_INTERVAL_S = 5.0  # ServiceSettings' default, which `serve` uses
 
 
@@ -110,16 +112,7 @@ def test_kill_9_and_restart_keeps_every_session(tmp_path: Path) -> None:
         )
         finished_files = {
             name: server.download(f"/api/sessions/{finished}/{name}")
-            for name in (
-                "map.pgm",
-                "map.yaml",
-                "map.png",
-                "map.npy",
-                "map_quadtree.pickle",
-                "trajectory.csv",
-                "map.zip",
-                "log.jsonl",
-            )
+            for name in (*FILE_NAMES, "map.zip", "log.jsonl")
         }
 
         running = server.post(

@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from backend.cli import slam as slam_cli
+from backend.export.map_files import FILE_NAMES
 from backend.logs.base import LogHeader
 from backend.logs.jsonl import LogWriter
 from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
@@ -63,17 +64,7 @@ def test_runner_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixtur
     out = tmp_path / "out"
     assert run_cli([str(log), "--out", str(out), "--particles", "12", "--seed", "3"]) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(
-        [
-            "map.pgm",
-            "map.yaml",
-            "map.png",
-            "map.npy",
-            "map_quadtree.pickle",
-            "trajectory.csv",
-            "stats.json",
-        ]
-    )
+    assert names == sorted([*FILE_NAMES, "stats.json"])
     stats = json.loads((out / "stats.json").read_text())
     assert stats["scans"] == 25 and stats["particles"] == 12 and stats["seed"] == 3
     assert (

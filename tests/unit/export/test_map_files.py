@@ -118,6 +118,12 @@ def test_trajectory_csv_header_and_exact_values() -> None:
     assert [float(v) for v in rows[2]] == [13.0000001, 0.01, -0.02, 3.1]
 
 
+def test_the_map_files_are_the_documented_ones() -> None:
+    """The download names are a contract (docs/formats.md); other tests refer to FILE_NAMES."""
+    documented = "map.pgm map.yaml map.png map.npy map_quadtree.pickle trajectory.csv"
+    assert " ".join(FILE_NAMES) == documented
+
+
 def test_export_all_writes_every_file_and_they_parse(tmp_path: Path) -> None:
     grid = small_grid()
     written = export_all(grid, tmp_path / "out")

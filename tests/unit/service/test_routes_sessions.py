@@ -9,6 +9,7 @@ import pytest
 import yaml
 from fastapi.testclient import TestClient
 
+from backend.export.map_files import FILE_NAMES
 from backend.service.app import create_app
 from backend.service.config import ServiceSettings
 from backend.service.routes_sessions import DOWNLOADS
@@ -191,14 +192,7 @@ def test_downloads_parse(client: TestClient) -> None:
 
     archive = zipfile.ZipFile(io.BytesIO(files["map.zip"]))
     names = set(archive.namelist())
-    assert names == {
-        "map.pgm",
-        "map.yaml",
-        "map.png",
-        "map.npy",
-        "map_quadtree.pickle",
-        "trajectory.csv",
-    }
+    assert names == set(FILE_NAMES)
     assert archive.read("map.pgm") == pgm
 
 

@@ -96,18 +96,20 @@ def test_controls_run_pause_step_stop_and_reset(manager: SessionManager) -> None
     assert (manager.storage.session_map_dir(session.id) / "map.pgm").is_file()
 
 
+async def _run_until_it_ends(session: Session) -> None:
+    """Start the session and wait (at most about 5 s) until its run loop has ended."""
+    await session.start()
+    for _ in range(500):
+        if session.state != "running":
+            break
+        await asyncio.sleep(0.01)
+    await session.wait_stopped()
+
+
 def test_a_run_ends_by_itself_and_writes_its_final_snapshot(manager: SessionManager) -> None:
     session = arena(manager, max_steps=4)
 
-    async def scenario() -> None:
-        await session.start()
-        for _ in range(500):
-            if session.state != "running":
-                break
-            await asyncio.sleep(0.01)
-        await session.wait_stopped()
-
-    asyncio.run(scenario())
+    asyncio.run(_run_until_it_ends(session))
     assert session.state == "finished"
     record = manager.storage.get_session(session.id)
     assert record is not None and (record.state, record.steps) == ("finished", 4)
@@ -297,15 +299,20 @@ def test_a_failed_step_logs_its_traceback_and_keeps_the_short_message(
     assert logged.exc_info is not None and logged.exc_info[0] is TypeError
 
 
-def test_a_final_map_that_cannot_be_saved_is_logged_and_said(
-    manager: SessionManager, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    session = arena(manager, max_steps=1)
+def _fill_the_disk(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every snapshot from now on fails as on a full disk."""
 
     def full_disk(*args: object, **kwargs: object) -> float:
         raise OSError("No space left on device")
 
     monkeypatch.setattr(snapshots, "write_snapshot", full_disk)
+
+
+def test_a_final_map_that_cannot_be_saved_is_logged_and_said(
+    manager: SessionManager, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    session = arena(manager, max_steps=1)
+    _fill_the_disk(monkeypatch)
     with caplog.at_level(logging.ERROR):
         session.step_blocking()
     assert session.state == "finished"
@@ -318,22 +325,10 @@ def test_a_failure_in_the_run_loop_fails_the_session_and_is_logged(
     manager: SessionManager, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     session = arena(manager, max_steps=100_000)
-
-    def full_disk(*args: object, **kwargs: object) -> float:
-        raise OSError("No space left on device")
-
-    monkeypatch.setattr(snapshots, "write_snapshot", full_disk)  # the periodic snapshot fails
-
-    async def scenario() -> None:
-        await session.start()
-        for _ in range(500):
-            if session.state != "running":
-                break
-            await asyncio.sleep(0.01)
-        await session.wait_stopped()
+    _fill_the_disk(monkeypatch)  # the periodic snapshot fails
 
     with caplog.at_level(logging.ERROR):
-        asyncio.run(scenario())
+        asyncio.run(_run_until_it_ends(session))
     assert (session.state, session.error) == ("failed", "OSError: No space left on device")
     logged = _tracebacks(caplog, session)
     assert [r.exc_info[0] for r in logged if r.exc_info] == [OSError, OSError]  # loop, snapshot
