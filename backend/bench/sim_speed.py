@@ -34,7 +34,7 @@ def run(quick: bool = False) -> str:
     repeats = 3 if quick else 7
     caster = RayCaster(world)
     cases: list[tuple[str, RangeSensor]] = [
-        ("IR turret (seed: 36 readings at 10°)", InfraredProximitySensor()),
+        ("IR turret (the student project's 36 readings at 10°)", InfraredProximitySensor()),
         ("ultrasonic turret (36 beams x 7-ray cone)", UltrasonicSensor()),
         ("lidar 360 beams, 8 m", Lidar(beam_count=360, max_range_m=8.0)),
     ]
