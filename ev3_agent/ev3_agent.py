@@ -27,9 +27,10 @@ def build_parser():
         description="EV3 agent for the SLAM dashboard: drives, scans, streams telemetry."
     )
     add = parser.add_argument
+    defaults = agent_config.DEFAULTS
     add("--config", help="JSON file with settings (see config.example.json); flags win")
-    add("--host", help="address to listen on (default 0.0.0.0: every interface)")
-    add("--port", type=int, help="TCP port (default 8765)")
+    add("--host", help="address to listen on (default %s)" % defaults["host"])
+    add("--port", type=int, help="TCP port (default %d)" % defaults["port"])
     add("--token", help="shared secret the server must send first (or EV3_AGENT_TOKEN)")
     add("--hardware", choices=("ev3dev", "sim"), help="real motors (default) or the simulator")
     add("--world", help="sim only: world YAML, e.g. sim_worlds/arena.yaml")
