@@ -9,6 +9,7 @@ same files; edit this script, not the PNGs. Needs only numpy and Pillow.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -52,11 +53,29 @@ def spans(sizes_px: Sequence[int]) -> list[tuple[int, int]]:
     return out
 
 
-def perfect_maze(rows: int, cols: int, rng: np.random.Generator) -> set[frozenset[Cell]]:
-    """Passages of a perfect maze (a spanning tree) by randomized depth-first search."""
+def perfect_maze(
+    rows: int,
+    cols: int,
+    rng: np.random.Generator,
+    *,
+    straight: float = 0.0,
+    avenues: Sequence[Sequence[Cell]] = (),
+) -> set[frozenset[Cell]]:
+    """Passages of a perfect maze (a spanning tree) by randomized depth-first search.
+
+    ``straight`` is the chance of carrying on in the same direction where that is
+    possible, which makes corridors longer. ``avenues`` are straight runs of cells
+    carved first (they must not form a cycle); the maze grows out of them, so each
+    stays one long corridor with a few side openings. The defaults draw exactly what
+    the plain algorithm draws, so the older worlds stay the same.
+    """
     passages: set[frozenset[Cell]] = set()
-    seen = {(0, 0)}
-    stack: list[Cell] = [(0, 0)]
+    heading: dict[Cell, Cell] = {}  # the step that reached a cell, to carry on straight
+    for avenue in avenues:
+        for a, b in itertools.pairwise(avenue):
+            passages.add(frozenset((a, b)))
+    stack: list[Cell] = sorted({cell for avenue in avenues for cell in avenue}) or [(0, 0)]
+    seen = set(stack)
     while stack:
         r, c = stack[-1]
         options = [
@@ -67,8 +86,13 @@ def perfect_maze(rows: int, cols: int, rng: np.random.Generator) -> set[frozense
         if not options:
             stack.pop()
             continue
-        nxt = options[int(rng.integers(len(options)))]
+        ahead = [o for o in options if heading.get((r, c)) == (o[0] - r, o[1] - c)]
+        if straight > 0.0 and ahead and rng.random() < straight:
+            nxt = ahead[0]
+        else:
+            nxt = options[int(rng.integers(len(options)))]
         passages.add(frozenset(((r, c), nxt)))
+        heading[nxt] = (nxt[0] - r, nxt[1] - c)
         seen.add(nxt)
         stack.append(nxt)
     return passages
@@ -227,10 +251,51 @@ def hexagon() -> Drawn:
     return Drawn("hexagon", pixels, (x, y, math.pi / 2))
 
 
+def large_maze(rng: np.random.Generator) -> Drawn:
+    """A maze for exploring far: 16 x 12 cells of 50 cm, about 8.5 x 6.4 m.
+
+    Two straight avenues cross it, one the whole width (8.45 m) and one the whole
+    height (6.33 m), with only a few side openings: long featureless corridors, where
+    odometry drifts along the corridor and the scans cannot tell. The rest is a maze
+    biased towards straight corridors, with eight extra openings for loops.
+    """
+    rows, cols = 12, 16
+    widths, heights = [50] * cols, [50] * rows
+    avenues = [[(5, c) for c in range(cols)], [(r, 10) for r in range(rows)]]
+    passages = perfect_maze(rows, cols, rng, straight=0.6, avenues=avenues)
+    passages = add_loops(passages, rows, cols, 8, rng)
+    pixels = draw_grid_maze(widths, heights, passages)
+    start = cell_start(pixels, widths, heights, passages, (rows - 1, 0))
+    return Drawn("large_maze", pixels, start)
+
+
+def narrow_maze(rng: np.random.Generator) -> Drawn:
+    """A tight maze: 10 x 8 cells of 26 cm, under twice the EV3's 14 cm, about 2.9 x 2.4 m.
+
+    The robot has 6 cm to spare on each side in the middle of a corridor, so planning
+    and wall following have to keep to the centre; three extra openings make loops.
+    """
+    rows, cols = 8, 10
+    widths, heights = [26] * cols, [26] * rows
+    passages = add_loops(perfect_maze(rows, cols, rng), rows, cols, 3, rng)
+    pixels = draw_grid_maze(widths, heights, passages)
+    start = cell_start(pixels, widths, heights, passages, (rows - 1, 0))
+    return Drawn("narrow_maze", pixels, start)
+
+
 def all_worlds() -> list[Drawn]:
-    """Every bundled world, drawn from one seeded generator in a fixed order."""
+    """Every bundled world, drawn from one seeded generator in a fixed order (new worlds go
+    last, so that they do not change the random draws of the older ones)."""
     rng = np.random.default_rng(SEED)
-    return [arena(), labyrinth(rng), loops(rng), office(), hexagon()]
+    return [
+        arena(),
+        labyrinth(rng),
+        loops(rng),
+        office(),
+        hexagon(),
+        large_maze(rng),
+        narrow_maze(rng),
+    ]
 
 
 # --- output -------------------------------------------------------------------------------------

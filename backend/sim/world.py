@@ -43,7 +43,8 @@ DEFAULT_ROBOT_RADIUS_M = 0.07
 AUTO_START_MARGIN_M = 0.02
 """Clearance the automatic start pose keeps beyond the robot's radius."""
 
-_OPEN_DIRECTIONS = 36  # headings tried when the automatic start looks for the most open direction
+_AXIS_HEADINGS = (0.0, math.pi / 2, math.pi, -math.pi / 2)
+"""Headings the automatic start may take: along the image's axes (+x, +y, -x, -y)."""
 
 
 class WorldError(ValueError):
@@ -466,7 +467,8 @@ def _auto_start(world: World, robot_radius_m: float) -> Pose:
 
     Free regions are 4-connected; the outside of the image counts as wall. Among
     cells tied for the most clearance the one nearest their middle wins, so a
-    plain room starts in its centre. The heading faces the most open direction.
+    plain room starts in its centre. The heading is the axis direction with the
+    most room ahead (:func:`_most_open_axis_heading`).
     """
     free = np.pad(~world.occupied, 1, constant_values=False)
     # Distance from each cell centre to the nearest wall cell centre, minus half a
@@ -493,18 +495,20 @@ def _auto_start(world: World, robot_radius_m: float) -> Pose:
     best = in_region.max()
     rows, cols = np.nonzero(in_region >= best - 1e-9)
     middle = np.argmin((rows - rows.mean()) ** 2 + (cols - cols.mean()) ** 2)
-    x, y = world.center_of(int(rows[middle]), int(cols[middle]))
-    return Pose(float(x), float(y), _most_open_heading(world, float(x), float(y)))
+    row, col = int(rows[middle]), int(cols[middle])
+    x, y = world.center_of(row, col)
+    heading = _most_open_axis_heading(clearance_m >= robot_radius_m, row, col)
+    return Pose(float(x), float(y), heading)
 
 
-def _most_open_heading(world: World, x_m: float, y_m: float) -> float:
-    """The heading (of 36) along which a ray from (x, y) runs furthest before a wall."""
-    headings = np.arange(_OPEN_DIRECTIONS) * (2.0 * math.pi / _OPEN_DIRECTIONS)
-    step_m = world.resolution_m / 2.0
-    steps = np.arange(1, int(math.hypot(world.width_m, world.height_m) / step_m) + 2) * step_m
-    xs = x_m + np.cos(headings)[:, None] * steps[None, :]
-    ys = y_m + np.sin(headings)[:, None] * steps[None, :]
-    hit = world.is_wall(xs, ys)
-    free_run = np.argmax(hit, axis=1)  # the last step is always outside, hence a wall
-    heading = float(headings[int(np.argmax(free_run))])
-    return heading if heading <= math.pi else heading - 2.0 * math.pi
+def _most_open_axis_heading(fits: np.ndarray, row: int, col: int) -> float:
+    """The axis heading (0, 90, 180 or -90 degrees) along which the robot can drive furthest
+    from cell (row, col); ``fits`` marks the cells where the robot's disc fits.
+
+    Only the image's axes: the map frame is the robot's first pose, so an oblique
+    start would save the map rotated against the image. Ties go to the first of
+    +x, +y, -x, -y.
+    """
+    ahead = (fits[row, col:], fits[row::-1, col], fits[row, col::-1], fits[row:, col])
+    runs = [int(np.argmin(ray)) if not ray.all() else ray.size for ray in ahead]
+    return _AXIS_HEADINGS[int(np.argmax(runs))]

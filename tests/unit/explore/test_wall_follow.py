@@ -13,7 +13,9 @@ from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose
 
-WORLDS = sorted(BUNDLED_WORLDS_DIR.glob("*.yaml"))
+# The narrow maze's 26 cm corridors leave no room for the follower's 15 cm stand-off from
+# the wall: it jams there, which is what frontier exploration is for.
+WORLDS = sorted(w for w in BUNDLED_WORLDS_DIR.glob("*.yaml") if w.stem != "narrow_maze")
 IR = SensorGeometry(kind="ir", beam_angles_rad=TURRET_ANGLES_RAD, max_range_m=0.7)
 
 

@@ -11,7 +11,7 @@ from PIL import Image
 from backend.service.app import create_app
 from backend.sim.world import MAX_IMAGE_BYTES
 
-BUNDLED = {"arena", "labyrinth", "loops", "office", "hexagon"}
+BUNDLED = {"arena", "labyrinth", "loops", "office", "hexagon", "large_maze", "narrow_maze"}
 
 
 def png(pixels: np.ndarray) -> bytes:

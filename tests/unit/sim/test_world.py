@@ -39,6 +39,8 @@ BUNDLED = {
     "loops": (306, 306),
     "office": (400, 300),
     "hexagon": (270, 270),
+    "large_maze": (851, 639),
+    "narrow_maze": (293, 235),
 }
 
 
@@ -127,13 +129,28 @@ def test_bundled_world_loads_with_its_size_and_a_free_start(name: str) -> None:
     assert world.clearance_m(world.start.x, world.start.y) >= 0.12
 
 
+def clearance_map_m(world: World) -> np.ndarray:
+    """Each cell's distance to the nearest wall cell's edge (exact along rows and columns)."""
+    free = np.pad(~world.occupied, 1)
+    return ((ndimage.distance_transform_edt(free) - 0.5) * world.resolution_m)[1:-1, 1:-1]
+
+
+def longest_run_px(mask: np.ndarray) -> int:
+    """The longest run of True along any row of ``mask``."""
+    best = 0
+    for line in mask:
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], line.astype(np.int8), [0]))))
+        if edges.size:
+            best = max(best, int((edges[1::2] - edges[::2]).max()))
+    return best
+
+
 @pytest.mark.parametrize("name", sorted(BUNDLED))
 def test_bundled_world_is_one_space_the_robot_can_roam(name: str) -> None:
     """Every spot with room for the robot (plus 5 cm) is reachable from the start: doorways
     and corridors are wide enough, and there are no sealed pockets."""
     world = load_world(SIM_WORLDS / f"{name}.yaml")
-    free = np.pad(~world.occupied, 1)
-    clearance_m = ((ndimage.distance_transform_edt(free) - 0.5) * world.resolution_m)[1:-1, 1:-1]
+    clearance_m = clearance_map_m(world)
     roomy = ~world.occupied & (clearance_m >= ROBOT_RADIUS_M + 0.05)
     labels, count = ndimage.label(roomy)
     row, col = world.cell_of(world.start.x, world.start.y)
@@ -153,6 +170,24 @@ def test_arena_is_about_1_2_by_0_9_m_inside() -> None:
     assert (free_cols.max() - free_cols.min() + 1) * world.resolution_m == pytest.approx(1.2)
     assert (free_rows.max() - free_rows.min() + 1) * world.resolution_m == pytest.approx(0.9)
     assert world.occupied[3:-3, 3:-3].sum() == 0  # no obstacles
+
+
+def test_large_maze_is_large_with_straight_corridors_over_5_m() -> None:
+    world = load_world(SIM_WORLDS / "large_maze.yaml")
+    assert world.width_m >= 8.0 and world.height_m >= 6.0
+    fits = ~world.occupied & (clearance_map_m(world) >= ROBOT_RADIUS_M)
+    # The robot's centre can drive this far in a straight line along a row or a column.
+    assert longest_run_px(fits) * world.resolution_m >= 5.0
+    assert longest_run_px(fits.T) * world.resolution_m >= 5.0
+
+
+def test_narrow_maze_has_no_room_wider_than_two_robots() -> None:
+    """Corridors under twice the robot's diameter: a 28 cm corridor leaves 14 cm of
+    clearance in its middle, a little more where corridors meet; a 35 cm one 17.5 cm."""
+    world = load_world(SIM_WORLDS / "narrow_maze.yaml")
+    clearance_m = clearance_map_m(world)
+    assert clearance_m.max() < 2 * ROBOT_RADIUS_M + 0.03
+    assert (clearance_m >= ROBOT_RADIUS_M + 0.05).any()  # yet the robot fits, with 5 cm spare
 
 
 def test_generator_rewrites_the_same_worlds(tmp_path: Path) -> None:
@@ -397,6 +432,46 @@ def test_automatic_start_skips_a_large_region_too_narrow_for_the_robot() -> None
     row, col = world.cell_of(world.start.x, world.start.y)
     assert 50 <= int(row) < 100
     assert 230 <= int(col) < 280
+
+
+def assert_faces_free_space_along_an_axis(world: World, ahead_m: float = 0.15) -> None:
+    """The start's heading is a multiple of 90 degrees and the robot can drive ``ahead_m``."""
+    quarter_turns = world.start.theta / (math.pi / 2)
+    assert quarter_turns == pytest.approx(round(quarter_turns), abs=1e-9)
+    for distance_m in np.arange(0.0, ahead_m + 1e-9, 0.01):
+        x = world.start.x + distance_m * math.cos(world.start.theta)
+        y = world.start.y + distance_m * math.sin(world.start.theta)
+        assert world.clearance_m(x, y) >= ROBOT_RADIUS_M, f"blocked {distance_m:.2f} m ahead"
+
+
+def test_automatic_start_in_a_square_room_faces_along_an_axis() -> None:
+    """The map frame is the robot's first pose, so an oblique start (a square room's longest
+    ray is its diagonal) would save the map rotated against the image."""
+    world = world_from_image(encode(room(100, 100)))
+    assert_faces_free_space_along_an_axis(world)
+
+
+@pytest.mark.parametrize(
+    ("quarter_turns", "expected"),
+    [(0, math.pi / 2), (1, math.pi), (2, -math.pi / 2), (3, 0.0)],
+)
+def test_automatic_start_faces_the_axis_with_the_most_room(
+    quarter_turns: int, expected: float
+) -> None:
+    pixels = np.zeros((200, 100), dtype=np.uint8)
+    pixels[120:197, 3:97] = 255  # a room 0.94 x 0.77 m at the bottom of the image ...
+    pixels[3:120, 35:65] = 255  # ... with a 30 cm corridor leaving it upwards, 1.17 m long
+    world = world_from_image(encode(np.rot90(pixels, quarter_turns).copy()))
+    assert world.start.theta == pytest.approx(expected)
+    assert_faces_free_space_along_an_axis(world, ahead_m=0.5)
+
+
+@pytest.mark.parametrize("name", sorted(BUNDLED))
+def test_automatic_start_in_every_bundled_image_faces_free_space_along_an_axis(
+    name: str,
+) -> None:
+    world = world_from_image((SIM_WORLDS / f"{name}.png").read_bytes())
+    assert_faces_free_space_along_an_axis(world)
 
 
 def test_no_room_for_the_robot_anywhere_is_refused() -> None:
