@@ -93,6 +93,11 @@ class TiledMaps:
         self._side = 1
         self._origin_tile = np.zeros(2, dtype=np.int64)  # (tx, ty) of index [.., 0, 0]
         self._index = np.zeros((map_count, 1, 1), dtype=np.int32)  # [map, ty - ty0, tx - tx0]
+        # The rows and columns of the index that any map has written: the doubling root is up
+        # to four times the map's extent in each direction, and resampling and change tracking
+        # need to look only here, so their cost follows the mapped area, not the root's.
+        self._used_rows = slice(0, 0)
+        self._used_cols = slice(0, 0)
         # The pool of tiles; slot 0 is the unknown tile and is never written.
         self._pool = np.zeros((8, tile_size_cells, tile_size_cells), dtype=np.float32)
         self._refcount = np.zeros(8, dtype=np.int64)
@@ -137,6 +142,9 @@ class TiledMaps:
             grown[:, shift_y : shift_y + side, shift_x : shift_x + side] = self._index
             self._index = grown
             self._origin_tile -= (shift_x, shift_y)
+            rows, cols = self._used_rows, self._used_cols
+            self._used_rows = slice(rows.start + shift_y, rows.stop + shift_y)
+            self._used_cols = slice(cols.start + shift_x, cols.stop + shift_x)
             self._side = 2 * side
 
     # ------------------------------------------------------------------ reading
@@ -199,6 +207,7 @@ class TiledMaps:
         inverse = np.searchsorted(unique_keys, key)
         u_map, rest = np.divmod(unique_keys, side * side)
         u_r, u_c = np.divmod(rest, side)
+        self._mark_used(u_r, u_c)
         slots = self._index[u_map, u_r, u_c].astype(np.int64)
         must_copy = (slots == UNKNOWN_SLOT) | (self._refcount[slots] > 1)
         if must_copy.any():
@@ -222,6 +231,16 @@ class TiledMaps:
             np.add.at(flat_pool, flat, delta_b)
         flat_pool[flat] = np.clip(flat_pool[flat], self.log_odds_min, self.log_odds_max)
         self._version[slots] += 1
+
+    def _mark_used(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        """Widen the written part of the index to include these (root-relative) tiles."""
+        rows_used, cols_used = self._used_rows, self._used_cols
+        r0, r1 = int(rows.min()), int(rows.max()) + 1
+        c0, c1 = int(cols.min()), int(cols.max()) + 1
+        if rows_used.stop > rows_used.start:
+            r0, r1 = min(r0, rows_used.start), max(r1, rows_used.stop)
+            c0, c1 = min(c0, cols_used.start), max(c1, cols_used.stop)
+        self._used_rows, self._used_cols = slice(r0, r1), slice(c0, c1)
 
     def _allocate(self, count: int) -> np.ndarray:
         """Slots for ``count`` new tiles (contents undefined: callers copy into them)."""
@@ -248,7 +267,8 @@ class TiledMaps:
 
     def reorder(self, parents: np.ndarray) -> None:
         """Make map ``i`` a reference copy of map ``parents[i]`` (resampling); no cell is copied."""
-        self._index = self._index[np.asarray(parents)]
+        rows, cols = self._used_rows, self._used_cols
+        self._index[:, rows, cols] = self._index[np.asarray(parents), rows, cols]
         self._recount()
 
     def share(self, source: int) -> None:
@@ -256,7 +276,8 @@ class TiledMaps:
         self.reorder(np.full(self.map_count, source, dtype=np.int64))
 
     def _recount(self) -> None:
-        counts = np.bincount(self._index.ravel(), minlength=self._pool.shape[0])
+        used = self._index[:, self._used_rows, self._used_cols]
+        counts = np.bincount(used.ravel(), minlength=self._pool.shape[0])
         counts[UNKNOWN_SLOT] = 0
         released = np.flatnonzero((self._refcount > 0) & (counts == 0))
         self._refcount = counts.astype(np.int64)
@@ -270,8 +291,7 @@ class TiledMaps:
         Two maps hold the same tile content exactly when slot and version agree,
         which makes "what changed" a comparison of small integers.
         """
-        rows, cols = np.nonzero(self._index[map_id])
-        slots = self._index[map_id, rows, cols]
+        rows, cols, slots = self._observed(map_id)
         tx = cols + int(self._origin_tile[0])
         ty = rows + int(self._origin_tile[1])
         versions = self._version[slots]
@@ -287,13 +307,20 @@ class TiledMaps:
         in ascending order (so ascending ``(tx, ty)``), and ``signatures``,
         ``slot << 32 | version``, equal for two maps exactly when the tile content is.
         """
-        rows, cols = np.nonzero(self._index[map_id])
-        slots = self._index[map_id, rows, cols].astype(np.int64)
+        rows, cols, slots32 = self._observed(map_id)
+        slots = slots32.astype(np.int64)
         tx = cols.astype(np.int64) + int(self._origin_tile[0])
         ty = rows.astype(np.int64) + int(self._origin_tile[1])
         keys = pack_tile_keys(tx, ty)
         order = np.argsort(keys)
         return keys[order], ((slots << 32) | self._version[slots])[order]
+
+    def _observed(self, map_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Root-relative rows, columns and slots of one map's observed tiles (row-major)."""
+        used = self._index[map_id, self._used_rows, self._used_cols]
+        rows, cols = np.nonzero(used)
+        slots = used[rows, cols]
+        return rows + self._used_rows.start, cols + self._used_cols.start, slots
 
     def tile(self, map_id: int, tx: int, ty: int) -> np.ndarray:
         """A read-only view of one tile (rows up), all zeros if unobserved."""

@@ -79,6 +79,28 @@ def test_growth_in_every_direction_keeps_every_value(far: tuple[int, int]) -> No
     assert tx1 - tx0 == ty1 - ty0 == 2**maps.depth  # the root stays a square of 2^depth tiles
 
 
+@pytest.mark.parametrize(
+    "far", [(500, 0), (-500, 0), (0, 500), (0, -500), (-300, -700), (900, -20)]
+)
+def test_resampling_after_growth_keeps_every_map_and_frees_what_none_holds(
+    far: tuple[int, int],
+) -> None:
+    """Resampling looks only at the written part of the grown root: nothing outside it may
+    be lost, and tiles no map holds any more are freed."""
+    maps = TiledMaps(3, 0.05, 8)
+    write(maps, 0, 0, 0, 1.0)
+    write(maps, 1, far[0], far[1], 2.0)  # grows the root; the old tiles move inside it
+    write(maps, 2, -far[0], -far[1], 3.0)
+    write(maps, 2, 1, 1, 4.0)
+    maps.reorder(np.array([2, 2, 1]))
+    assert [read(maps, m, -far[0], -far[1]) for m in range(3)] == [3.0, 3.0, 0.0]
+    assert [read(maps, m, 1, 1) for m in range(3)] == [4.0, 4.0, 0.0]
+    assert [read(maps, m, *far) for m in range(3)] == [0.0, 0.0, 2.0]
+    assert read(maps, 0, 0, 0) == 0.0  # map 0's own tile went with it
+    assert maps.unique_tile_count() == 3  # map 2's two tiles (shared), map 1's far tile
+    assert set(maps.tiles_of(2)) == {(far[0] // 8, far[1] // 8)}
+
+
 def test_repeated_cells_add_up_and_clamp() -> None:
     maps = TiledMaps(1, 0.01, 8, log_odds_min=-1.0, log_odds_max=2.0)
     maps.add(np.zeros(3, dtype=np.int64), np.array([1, 1, 2]), np.array([1, 1, 2]), 0.75)
