@@ -92,6 +92,7 @@ def _measure(folder: Path, duration_s: float) -> dict[str, Any]:
                 f"{base}/api/sessions",
                 {
                     "world_id": WORLDS[i % len(WORLDS)],
+                    "policy": "wall-follow",
                     "particles": 100,
                     "seed": i,
                     "max_steps": 100_000,

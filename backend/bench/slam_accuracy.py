@@ -8,9 +8,10 @@
   position error of the final best trajectory after SE(2) alignment to the
   truth; map precision is the share of occupied cells within 5 cm of a true
   wall (the map placed at the true start pose, moved by the same alignment);
-  coverage is the share of the free cells reachable from the start in the true
-  world that the map marks free (300 scans do not visit every room, so it is
-  below 1 even for a perfect map). Peak memory is what Python and numpy
+  coverage is the share of the floor the robot can reach (free cells at least
+  its radius from a wall, connected to the start) that the map, placed at the
+  true start pose, marks known: the live service's figure (docs/formats.md; 300
+  scans do not visit every room, so it is below 1 even for a perfect map). Peak memory is what Python and numpy
   allocate during one run and its map export (tracemalloc, a separate run).
 * **Intel Research Lab** (CARMEN, 910 scans of 180 beams): the FLASER poses of the
   corrected log are a reference from a well-tuned RBPF, not ground truth. We
@@ -42,9 +43,10 @@ from scipy import ndimage
 from backend.export.map_files import map_png_bytes, write_atomic
 from backend.logs.datasets import BREEZY_EXP1, REPO_ROOT, datasets_dir
 from backend.logs.datasets import INTEL_LOG as INTEL_LOG_NAME
+from backend.sim.coverage import ReachableFloor, coverage, reachable_floor
 from backend.sim.world import BUNDLED_WORLDS_DIR, World
 from backend.slam.engine import SlamEngine
-from backend.slam.geometry import SensorGeometry
+from backend.slam.geometry import RobotGeometry, SensorGeometry
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.loop_closure import LoopClosureSettings
 from backend.slam.observation import Observation
@@ -60,6 +62,7 @@ PRECISION_RADIUS_M = 0.05
 EXP1_LINEAR_UPDATE_M = 0.5
 EXP1_ANGULAR_UPDATE_RAD = 0.5
 EXP1_PICTURE = REPO_ROOT / "docs" / "images" / "exp1_map.png"
+ROBOT_RADIUS_M = RobotGeometry().radius_m  # the simulated EV3's, for the reachable floor
 
 
 # ------------------------------------------------------------------ metrics
@@ -244,29 +247,22 @@ def map_coverage(
     world: World,
     start: Pose,
     alignment: tuple[np.ndarray, np.ndarray] | None = None,
+    floor: ReachableFloor | None = None,
 ) -> float:
-    """Share of the world's free cells reachable from the start that the map marks free.
+    """Share of the reachable floor that the map marks known (``backend.sim.coverage``).
 
-    Reachable: the 4-connected free region of the true world around the start
-    cell. Each such cell's centre is taken into the map frame (the inverse of
-    the placement used for precision) and looked up there, so the rotation
-    leaves no aliasing holes.
+    The map (built from the origin) is placed at the true start pose, then moved by
+    ``alignment`` if given; ``floor`` is the world's reachable floor, if already made.
     """
-    free = np.logical_not(np.asarray(world.occupied).astype(bool))
-    labels, _ = ndimage.label(free)
-    row, col = world.cell_of(start.x, start.y)
-    reachable = labels == labels[int(row), int(col)]
-    rows, cols = np.nonzero(reachable)
-    wx, wy = world.center_of(rows, cols)
-    mx, my = world_to_map(np.column_stack([wx, wy]), start, alignment).T
-    classes = grid.classes()
-    res = grid.resolution_m
-    gc = np.floor((mx - grid.origin_xy_m[0]) / res).astype(np.int64)
-    gr = grid.shape[0] - 1 - np.floor((my - grid.origin_xy_m[1]) / res).astype(np.int64)
-    inside = (gr >= 0) & (gr < grid.shape[0]) & (gc >= 0) & (gc < grid.shape[1])
-    marked = np.zeros(rows.size, dtype=bool)
-    marked[inside] = classes[gr[inside], gc[inside]] == 0
-    return float(marked.mean())
+    if floor is None:
+        floor = reachable_floor(world, ROBOT_RADIUS_M)
+    placement = start
+    if alignment is not None:
+        rotation, shift = alignment
+        x, y = rotation @ np.array([start.x, start.y]) + shift
+        turn = math.atan2(rotation[1, 0], rotation[0, 0])
+        placement = Pose(float(x), float(y), start.theta + turn)
+    return coverage(floor, grid, placement)
 
 
 def sim_section(quick: bool) -> list[str]:
@@ -288,6 +284,7 @@ def sim_section(quick: bool) -> list[str]:
             if len(truth) != len(observations):
                 raise RuntimeError("simulated observations must carry the truth")
             start = Pose(*truth[0])
+            floor = reachable_floor(world, ROBOT_RADIUS_M)
             runs: list[tuple[str, int | None, dict[str, object] | None]] = [
                 (name, filter_seed, overrides)
                 for name, overrides in VARIANTS
@@ -318,8 +315,9 @@ def sim_section(quick: bool) -> list[str]:
                     precision_per_world.setdefault(world_name, {}).setdefault(name, []).append(
                         near_walls
                     )
+                    # Not aligned: the figure the live service shows for such a run.
                     row.setdefault("coverage", []).append(
-                        map_coverage(grid, world, start, alignment)
+                        map_coverage(grid, world, start, floor=floor)
                     )
                     row.setdefault("sps", []).append(result.scans_per_second)
                     row.setdefault("finish", []).append(result.finish_seconds)

@@ -20,6 +20,7 @@ import numpy as np
 SUITES = {
     "sim": "backend.bench.sim_speed",
     "slam": "backend.bench.slam_accuracy",
+    "explore": "backend.bench.exploration",
     "service": "backend.bench.service_load",
     "dashboard": "backend.bench.dashboard_fps",
 }

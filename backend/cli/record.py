@@ -1,5 +1,8 @@
 """Drive the simulated EV3 through a world with a policy and write the run as a JSON Lines log.
 
+A policy that plans on the map (explore) gets a SLAM engine in the loop; the log is the
+same either way (odometry and scans), for ``slam`` to map offline.
+
 Example: python -m backend record --world sim_worlds/labyrinth.yaml --policy wall-follow
          --steps 200 --seed 1 --out run.jsonl
 """
@@ -17,6 +20,8 @@ from backend.logs.base import LogHeader
 from backend.logs.jsonl import LogWriter
 from backend.sim.sensors import SENSOR_KINDS
 from backend.sim.world import WorldError, load_world
+from backend.slam.engine import SlamEngine
+from backend.slam.settings import SlamSettings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--sensor", choices=sorted(SENSOR_KINDS), default="ir", help="range sensor (default: ir)"
     )
     parser.add_argument(
+        "--particles",
+        type=int,
+        default=None,
+        help="explore only: particles of the SLAM engine it plans on (default: the sensor's)",
+    )
+    parser.add_argument(
         "--keys",
         default="",
         help="teleop only: the keys to play, one step each, e.g. wwwwaaddss (W/A/S/D)",
@@ -44,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.steps < 1:
         print("error: --steps must be at least 1", file=sys.stderr)
+        return 2
+    if args.particles is not None and args.particles < 1:
+        print("error: --particles must be at least 1", file=sys.stderr)
         return 2
     try:
         world = load_world(args.world)
@@ -58,17 +72,29 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    engine: SlamEngine | None = None
+    if policy.needs_map:  # it plans on the SLAM estimate: run the engine on every scan
+        particles = {} if args.particles is None else {"particles": args.particles}
+        settings = SlamSettings.for_sensor(link.sensor, seed=args.seed, **particles)
+        engine = SlamEngine(link.sensor, settings, start_pose=world.start)  # the world frame
     header = LogHeader(
         sensor=link.sensor,
         robot=link.robot,
-        meta={"source": "sim", "world": world.name, "policy": args.policy, "seed": args.seed},
+        meta={
+            "source": "sim",
+            "world": world.name,
+            "policy": args.policy,
+            "seed": args.seed,
+            "start": list(world.start),  # SLAM on this log then maps in the world frame
+        },
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with args.out.open("w", encoding="utf-8") as stream:
         writer = LogWriter(stream, header)
-        steps = run_policy(link, policy, args.steps, on_observation=writer.write)
+        steps = run_policy(link, policy, args.steps, on_observation=writer.write, engine=engine)
+    ended = "the policy was done" if steps < args.steps else "the step limit"
     print(
-        f"wrote {steps} steps to {args.out} ({link.bumps} moves ended at a wall)",
+        f"wrote {steps} steps to {args.out} ({ended}; {link.bumps} moves ended at a wall)",
         file=sys.stderr,
     )
     return 0

@@ -7,8 +7,10 @@ Reads our JSON Lines logs, CARMEN logs (.log/.clf, also gzip-compressed) and
 BreezySLAM .dat logs (the format is sniffed from the content). Writes into
 --out: map.pgm + map.yaml (ROS map_server, trinary), map.png, map.npy,
 map_quadtree.pickle, trajectory.csv (t,x,y,theta; one row per scan, t as in
-the log) and stats.json. A malformed log line stops the run with its line
-number and exit code 2.
+the log) and stats.json. A simulator log whose header has the start pose is
+mapped in the world frame (the map lies on the world image); any other log
+from its first pose at (0, 0, 0). A malformed log line stops the run with its
+line number and exit code 2.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from backend.export.map_files import export_all
 from backend.files import write_atomic
 from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
-from backend.slam.engine import SlamEngine
+from backend.slam.engine import ORIGIN, SlamEngine
 from backend.slam.loop_closure import LoopClosureSettings
 from backend.slam.settings import MODES, SlamSettings
 
@@ -115,7 +117,9 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    engine = SlamEngine(log.header.sensor, settings)
+    # A simulator log recorded in a world maps in the world frame; any other from (0, 0, 0).
+    start = log.header.start_pose
+    engine = SlamEngine(log.header.sensor, settings, start if start is not None else ORIGIN)
     progress = _Progress(enabled=sys.stderr.isatty())
     scans = 0
     slam_seconds = 0.0
@@ -151,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         "mode": settings.mode,
         "seed": settings.seed,
         "resolution_m": settings.resolution_m,
+        "start_pose": list(engine.start_pose),  # the first pose, in the map frame
         "wall_seconds": round(time.perf_counter() - started, 3),
         "slam_seconds": round(slam_seconds, 3),
         "map_seconds": round(map_seconds, 3),  # the final map, loop closure included

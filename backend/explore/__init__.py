@@ -1,1 +1,1 @@
-"""Policies that decide the next move through a robot link: teleop, wall following."""
+"""Policies that decide the next move through a robot link: frontier exploration, teleop, wall following."""

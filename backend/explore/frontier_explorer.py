@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +28,7 @@ from backend.explore.actions import Action, Move, Rotate
 from backend.explore.frontiers import Frontier, find_frontiers
 from backend.explore.grid_view import FREE, exploration_view, well_seen
 from backend.explore.path_planning import GridPlanner, Path, Wavefront
+from backend.explore.slam_view import SlamView
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, wrap_angle
@@ -283,21 +283,17 @@ class FrontierExplorer:
 
 
 class FrontierPolicy:
-    """The Policy protocol over a FrontierExplorer, for a loop that runs SLAM beside it.
+    """The Policy protocol over a FrontierExplorer: each step plans on the SLAM view."""
 
-    ``latest`` returns the best pose and the live map after the observation was
-    taken in; the Policy protocol does not carry the SLAM estimate yet.
-    """
+    needs_map = True
 
-    def __init__(
-        self, explorer: FrontierExplorer, latest: Callable[[], tuple[Pose, OccupancyGrid]]
-    ) -> None:
+    def __init__(self, explorer: FrontierExplorer) -> None:
         self.explorer = explorer
-        self._latest = latest
 
-    def decide(self, observation: Observation) -> list[Action] | None:
-        pose, grid = self._latest()
-        return self.explorer.next_actions(pose, grid)
+    def decide(self, observation: Observation, slam: SlamView | None) -> list[Action] | None:
+        if slam is None:
+            raise ValueError("frontier exploration plans on the SLAM map: run SLAM beside it")
+        return self.explorer.next_actions(slam.best_pose, slam.live_map())
 
 
 def _near(a: tuple[float, float], b: tuple[float, float], radius_m: float) -> bool:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+from backend.explore.frontier_explorer import ExplorerSettings, FrontierExplorer, FrontierPolicy
 from backend.explore.policy import Policy
 from backend.explore.teleop import TeleopPolicy
 from backend.explore.wall_follow import WallFollowPolicy
 from backend.slam.geometry import RobotGeometry, SensorGeometry
 
-POLICY_NAMES = ("wall-follow", "teleop")
+POLICY_NAMES = ("explore", "wall-follow", "teleop")
 
 
 def make_policy(
@@ -21,6 +22,8 @@ def make_policy(
     finish_when_idle: bool = False,
 ) -> Policy:
     """Build a policy; ValueError names the choices for an unknown name."""
+    if name == "explore":
+        return FrontierPolicy(FrontierExplorer(ExplorerSettings(robot_radius_m=robot.radius_m)))
     if name == "wall-follow":
         return WallFollowPolicy(sensor, robot_radius_m=robot.radius_m)
     if name == "teleop":

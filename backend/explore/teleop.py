@@ -7,6 +7,7 @@ from collections import deque
 from collections.abc import Iterable
 
 from backend.explore.actions import Action, Move, Rotate
+from backend.explore.slam_view import SlamView
 from backend.slam.observation import Observation
 
 STEP_M = 0.05
@@ -50,6 +51,8 @@ class TeleopPolicy:
     the queue is empty; otherwise the policy waits, scanning in place.
     """
 
+    needs_map = False  # the user drives
+
     def __init__(self, commands: Iterable[str] = (), *, finish_when_idle: bool = False) -> None:
         self._queue: deque[str] = deque(command_for_key(c) for c in commands)
         self._finish_when_idle = finish_when_idle
@@ -61,7 +64,7 @@ class TeleopPolicy:
     def pending(self) -> int:
         return len(self._queue)
 
-    def decide(self, observation: Observation) -> list[Action] | None:
+    def decide(self, observation: Observation, slam: SlamView | None) -> list[Action] | None:
         if not self._queue:
             return None if self._finish_when_idle else []
         return [COMMANDS[self._queue.popleft()]]

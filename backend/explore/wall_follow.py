@@ -20,6 +20,7 @@ import numpy as np
 
 from backend.explore.actions import Action, Move, Rotate
 from backend.explore.scan_view import ScanView
+from backend.explore.slam_view import SlamView
 from backend.slam.geometry import SensorGeometry
 from backend.slam.observation import Observation
 
@@ -35,6 +36,8 @@ class Phase(enum.Enum):
 
 class WallFollowPolicy:
     """Right-hand wall following with the student project's thresholds; see the module docstring."""
+
+    needs_map = False  # it reacts to each scan alone
 
     def __init__(
         self,
@@ -63,7 +66,7 @@ class WallFollowPolicy:
         self._start_t: float | None = None
         self._right_turns_in_a_row = 0
 
-    def decide(self, observation: Observation) -> list[Action] | None:
+    def decide(self, observation: Observation, slam: SlamView | None) -> list[Action] | None:
         if self._start_t is None:
             self._start_t = observation.t
         if self.time_limit_s is not None and observation.t - self._start_t >= self.time_limit_s:

@@ -5,8 +5,9 @@ downloads from memory) and :func:`export_all`, which writes them all into a
 directory, each file atomically (temporary file, then ``os.replace``) so a
 reader never sees half a map.
 
-All maps are in the SLAM map frame (the first pose is the origin); images are
-rows-down with the map's +y up, and ``origin`` is the lower-left corner of the
+All maps are in the SLAM map frame (the world frame for a simulated run, the
+first pose at the origin otherwise: docs/formats.md); images are rows-down with
+the map's +y up, and ``origin`` is the lower-left corner of the
 lower-left pixel, as ROS map_server expects. Files:
 
 ``map.pgm`` + ``map.yaml``

@@ -1,12 +1,14 @@
 """Our own log format: JSON Lines, a header line then one line per step (docs/formats.md).
 
-    {"type": "header", "format": "ev3slam-log", "version": 1, "sensor": {...}, "robot": {...}}
+    {"type": "header", "format": "ev3slam-log", "version": 1, "start": [x, y, theta],
+     "sensor": {...}, "robot": {...}}
     {"type": "step", "t": 0.0, "odom": [x, y, theta], "scan": [r0, null, ...], "truth": [x, y, theta]}
 
 Ranges are metres; ``null`` is a beam that saw nothing within range. ``truth``
-appears only in logs recorded in the simulator. A malformed line is an error
-naming its line number, except a last line cut off by a crash (no newline, not
-JSON), which ends the log: the steps before it are all complete.
+and the header's ``start`` (the first pose in the world) appear only in logs
+recorded in the simulator. A malformed line is an error naming its line number,
+except a last line cut off by a crash (no newline, not JSON), which ends the
+log: the steps before it are all complete.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from backend.logs.base import LogFormatError, LogHeader, RecordedLog
+from backend.logs.base import START_KEY, LogFormatError, LogHeader, RecordedLog
 from backend.slam.geometry import RobotGeometry, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose
@@ -129,6 +131,7 @@ def parse_header(path: str | Path, line_number: int, line: str) -> LogHeader:
         raise LogFormatError(
             path, line_number, f"header has a bad sensor or robot: {error}"
         ) from None
+    _pose(path, line_number, record, START_KEY)  # a malformed start is refused here
     meta = {k: v for k, v in record.items() if k not in _RESERVED_HEADER_KEYS}
     return LogHeader(sensor=sensor, robot=robot, meta=meta)
 

@@ -13,7 +13,7 @@ from backend.links.ev3_link import DEFAULT_AGENT_PORT
 from backend.service.dependencies import Sessions
 from backend.service.routes_worlds import CreatedOut
 from backend.service.session_run import SessionConfig
-from backend.service.session_state import SessionState
+from backend.service.session_state import FinishReason, SessionState
 from backend.service.snapshots import (
     MAP_FILES,
     MEDIA_TYPES,
@@ -46,7 +46,11 @@ class SessionIn(BaseModel):
     particles: int = Field(
         SlamSettings.particles, description="particle count (bounded by the server)"
     )
-    policy: Literal["wall-follow", "teleop"] = "wall-follow"
+    policy: Literal["explore", "wall-follow", "teleop"] = Field(
+        "explore",
+        description="explore (frontier exploration: finishes when no reachable frontier is "
+        "left), wall-follow (the student project's routine) or teleop (driven by commands)",
+    )
     mode: Literal["rbpf", "single"] = "rbpf"
     rectilinear_walls: bool | None = Field(
         None,
@@ -73,11 +77,16 @@ class SessionOut(BaseModel):
     world_id: str | None
     log_id: str | None
     state: SessionState
+    finish_reason: FinishReason | None = Field(
+        description="why a finished session finished: explored (the policy is done), "
+        "step limit, stopped, log ended (a replay played its whole log); null otherwise"
+    )
     steps: int
     settings: dict[str, Any]
     stats: dict[str, Any] = Field(
-        description="steps, scans_per_s, effective_sample_size, robot_time_s, known_area_m2; "
-        "in the simulator also position_error_m (estimate vs. truth), coverage, bumps"
+        description="steps, scans_per_s, effective_sample_size, robot_time_s, known_area_m2, "
+        "finish_reason; in the simulator also position_error_m (estimate vs. truth), coverage, "
+        "bumps"
     )
     error: str | None
     live: bool = Field(description="false for sessions restored from storage (download only)")

@@ -30,7 +30,7 @@ from backend.service.errors import ControlError
 from backend.service.frames import nan_to_none
 from backend.service.live_view import LiveView
 from backend.service.session_run import SessionConfig, SessionRun, Source, SourceFactory
-from backend.service.session_state import SessionState
+from backend.service.session_state import FinishReason, SessionState
 from backend.service.storage import SessionRecord, Storage
 from backend.slam.engine import SlamEngine
 from backend.slam.observation import Observation
@@ -174,22 +174,25 @@ class Session:
         with self._lock:
             state, error = final if final is not None else (self.state, self.error)
             stats = nan_to_none(self.stats())
+            reason = self._run.finish_reason
             if self.steps == 0:
-                self._storage.update_session(self.id, state=state, steps=0, stats=stats)
+                self._storage.update_session(
+                    self.id, state=state, finish_reason=reason, steps=0, stats=stats
+                )
                 return time.time()
             rebuild = final is not None or self.state is not SessionState.RUNNING
             if rebuild:  # the live map too: viewers then see what the files hold
                 self.view.apply_tiles(self.engine.settle_free_space())
+            grid = self._run.snapshot_map(rebuild)
+            stats = nan_to_none(self.stats())  # again: with the coverage measured on ``grid``
             saved_at = snapshots.write_snapshot(
-                self._storage.session_map_dir(self.id),
-                self.engine.best_map(rebuild=rebuild),
-                stats,
-                with_quadtree=rebuild,
+                self._storage.session_map_dir(self.id), grid, stats, with_quadtree=rebuild
             )
             self.snapshot_at = saved_at
             self._storage.update_session(
                 self.id,
                 state=state,
+                finish_reason=reason,
                 steps=self.steps,
                 stats=stats,
                 error=error,
@@ -211,7 +214,7 @@ class Session:
                 # playing the queue into nothing empties it.
                 idle = Observation(0.0, Pose(0.0, 0.0, 0.0), np.zeros(0))
                 while policy.pending:
-                    policy.decide(idle)
+                    policy.decide(idle, None)
                 with contextlib.suppress(LinkError):  # nothing to stop on a lost robot
                     self.source.link.stop()
         else:
@@ -250,14 +253,15 @@ class Session:
             snapshot_at=self.snapshot_at,
             created=self.created,
             updated=self.updated,
+            finish_reason=self._run.finish_reason,
         )
 
     def world_placement(self) -> dict[str, Any] | None:
         """Where the world image lies under the map, for the snapshot frame (simulator and
         replays of simulator logs recorded in a world this server has)."""
         world, world_id = self.source.world, self.source.world_id
-        first_truth = self._run.first_truth
-        if world is None or world_id is None or first_truth is None:
+        map_to_world = self._run.map_to_world
+        if world is None or world_id is None or map_to_world is None:
             return None
         return {
             "id": world_id,
@@ -266,8 +270,9 @@ class Session:
             "origin": list(world.origin),
             "width_px": world.cols,
             "height_px": world.rows,
-            # The SLAM map frame's pose in the world: world point = map_to_world ⊕ map point.
-            "map_to_world": list(first_truth),
+            # The SLAM map frame's pose in the world: world point = map_to_world ⊕ map point;
+            # the identity when the map starts at the world's start pose (docs/formats.md).
+            "map_to_world": list(map_to_world),
         }
 
     # ------------------------------------------------------------ listeners
@@ -350,10 +355,11 @@ class Session:
             await self._stop()
 
     async def _stop(self) -> None:
-        """End the run and keep its results (state finished)."""
+        """End the run and keep its results (state finished, reason stopped)."""
         if not self.state.active:
             return
         self.state = SessionState.FINISHED
+        self._run.finish(FinishReason.STOPPED)
         self.updated = time.time()
         await self._join()
         self.view.set_status(self.state, self.stats())

@@ -238,6 +238,7 @@ class SessionManager:
                 world_id=world_id,
                 meta={"source": "replay", "log": log_id},
                 kind="replay",
+                recorded_start=log.header.start_pose,
             )
 
         return open_source

@@ -23,20 +23,27 @@ from typing import Any
 
 from backend.explore.actions import Action
 from backend.explore.policy import Policy
+from backend.explore.slam_view import SlamView
 from backend.links.base import LinkError, RobotLink
-from backend.logs.base import LogFormatError, LogHeader
+from backend.logs.base import START_KEY, LogFormatError, LogHeader
 from backend.logs.jsonl import LogWriter
 from backend.service.live_view import LiveView
-from backend.service.session_state import SessionState
+from backend.service.session_state import FinishReason, SessionState
+from backend.sim.coverage import ReachableFloor, coverage, reachable_floor
 from backend.sim.world import World
-from backend.slam.engine import SlamEngine, SlamEstimate
+from backend.slam.engine import ORIGIN, SlamEngine, SlamEstimate
+from backend.slam.grid_map import OccupancyGrid
 from backend.slam.observation import Observation
-from backend.slam.pose import Pose, compose, relative, wrap_angle
+from backend.slam.pose import Pose, relative, wrap_angle
 from backend.slam.settings import SlamSettings
 
 log = logging.getLogger(__name__)
 
 RATE_WINDOW_STEPS = 20  # scans per second is measured over the last this many steps
+# The steps measure the live map's coverage (a pass over the map and the floor) at most once
+# per interval, and at most this share of the time (a 4096² world's floor takes a second).
+COVERAGE_INTERVAL_S = 1.0
+COVERAGE_TIME_SHARE = 0.05
 
 
 @dataclass(frozen=True)
@@ -48,7 +55,7 @@ class SessionConfig:
     particles: int = SlamSettings.particles
     mode: str = "rbpf"
     rectilinear_walls: bool | None = None  # None: the sensor's default (SlamSettings.for_sensor)
-    policy: str | None = "wall-follow"  # None for replay
+    policy: str | None = "explore"  # None for replay
     seed: int = 1
     max_steps: int = 1000
     speed: float = 0.0  # real-time factor; 0 = as fast as possible
@@ -76,6 +83,16 @@ class Source:
     world_id: str | None = None  # the catalogue id of ``world``, for the dashboard's image
     meta: dict[str, Any] = field(default_factory=dict)  # for the log header
     kind: str = "sim"  # "sim" | "replay" | "ev3": a replay that runs out has finished
+    recorded_start: Pose | None = None  # a replayed log's first pose in its world, if it says
+
+    @property
+    def start_pose(self) -> Pose | None:
+        """The robot's first pose in the world, where known: the SLAM map starts there, so
+        that the map lies on the world image (docs/formats.md). The simulator starts the
+        robot at the world's start pose; a log says where it was recorded, or nothing."""
+        if self.kind == "sim" and self.world is not None:
+            return self.world.start
+        return self.recorded_start
 
 
 SourceFactory = Callable[[], Source]
@@ -87,7 +104,8 @@ class StepOutcome:
 
     robot_dt_s: float = 0.0  # which the session's ``speed`` scales into wall time
     ended: SessionState | None = None  # finished, disconnected or failed
-    error: str | None = None  # why it ended, for the user
+    error: str | None = None  # what went wrong, for the user (disconnected, failed)
+    reason: FinishReason | None = None  # why it finished
 
 
 class SessionRun:
@@ -115,44 +133,52 @@ class SessionRun:
             seed=config.seed,
             **({} if walls is None else {"rectilinear_walls": walls}),
         )
-        self.engine = SlamEngine(sensor, settings)
+        start = source.start_pose
+        self.engine = SlamEngine(sensor, settings, start if start is not None else ORIGIN)
         self.view = (
             view if view is not None else LiveView(settings.tile_size_cells, settings.resolution_m)
         )
         self.steps = 0
         world = source.world
-        self._free_area_m2 = (
-            float((~world.occupied).sum()) * world.resolution_m**2 if world is not None else 0.0
+        # The map frame's pose in the world (world point = map_to_world ⊕ map point): the
+        # identity when the engine starts at the true start pose. A replay of a simulator log
+        # that does not record its start maps from its first pose, which is the world's start
+        # pose or else the first true pose; None until known.
+        self.map_to_world: Pose | None = (
+            ORIGIN if start is not None else (world.start if world is not None else None)
         )
-        self.first_truth: Pose | None = world.start if world is not None else None
+        self._floor: ReachableFloor | None = None  # the world's reachable floor, made on first use
+        self._coverage = 0.0 if world is not None else math.nan  # nothing is known yet
+        self._coverage_due = -math.inf  # time.monotonic() from which a step measures again
         self.last_truth: Pose | None = None
         self.last_position_error_m = math.nan
         self.last_ess = math.nan
         self.last_t = math.nan
         self.last_actions: list[Action] | None = None  # None: no step yet, or the policy is done
+        self.finish_reason: FinishReason | None = None  # set when the run finishes
         self._step_ends: deque[float] = deque(maxlen=RATE_WINDOW_STEPS)
         log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log_stream = log_path.open("w", encoding="utf-8")
-        header = LogHeader(
-            sensor=sensor,
-            robot=source.link.robot,
-            meta={**source.meta, "session": session_id, "seed": config.seed},
-        )
+        meta = {**source.meta, "session": session_id, "seed": config.seed}
+        if start is not None:  # a replay of this session's log maps in the same frame
+            meta[START_KEY] = list(start)
+        header = LogHeader(sensor=sensor, robot=source.link.robot, meta=meta)
         self._log = LogWriter(self._log_stream, header)
 
     def step(self, state: SessionState) -> StepOutcome:
         """One scan, engine update and policy decision; ``state`` is shown with the new figures.
 
-        The run ends at the step limit, when the policy is done, when a replay runs out,
-        when the robot goes away, or on an error (its traceback goes to the log).
+        The run finishes when the policy is done (explored), at the step limit, or when a
+        replay runs out (log ended); it ends when the robot goes away, or on an error (its
+        traceback goes to the log). The policy sees the estimate of this step's scan.
         """
         link = self.source.link
         robot_time_before = link.robot_time_s
         try:
             observation = link.scan()
         except LinkError as error:
-            if self.source.kind == "replay":  # the log has run out
-                return StepOutcome(ended=SessionState.FINISHED, error=str(error))
+            if self.source.kind == "replay":  # the log has run out: the normal end of a replay
+                return self._finished(FinishReason.LOG_ENDED)
             return self._disconnected(error)
         except LogFormatError as error:
             log.warning("session %s failed: the log cannot be replayed: %s", self.session_id, error)
@@ -169,7 +195,8 @@ class SessionRun:
         self._record_estimate(observation, estimate, state)
         try:
             policy = self.source.policy
-            actions = policy.decide(observation) if policy is not None else []
+            slam = SlamView.of(self.engine, estimate)  # builds the live map only if asked to
+            actions = [] if policy is None else policy.decide(observation, slam)
             for action in actions or []:
                 action.apply(link)
         except LinkError as error:  # the robot went away mid-move: it can be resumed
@@ -179,9 +206,21 @@ class SessionRun:
             return self._failed(error)
         self.last_actions = actions
         robot_dt_s = _elapsed_s(robot_time_before, link.robot_time_s)
-        if actions is None or self.steps >= self.config.max_steps:
-            return StepOutcome(robot_dt_s, ended=SessionState.FINISHED)
+        if actions is None:
+            return self._finished(FinishReason.EXPLORED, robot_dt_s)
+        if self.steps >= self.config.max_steps:
+            return self._finished(FinishReason.STEP_LIMIT, robot_dt_s)
         return StepOutcome(robot_dt_s)
+
+    def finish(self, reason: FinishReason) -> None:
+        """Say why the run finished; the first reason stands (a stop while the last step
+        finishes the run by itself is a stop)."""
+        if self.finish_reason is None:
+            self.finish_reason = reason
+
+    def _finished(self, reason: FinishReason, robot_dt_s: float = 0.0) -> StepOutcome:
+        self.finish(reason)
+        return StepOutcome(robot_dt_s, ended=SessionState.FINISHED, reason=self.finish_reason)
 
     def _disconnected(self, error: LinkError) -> StepOutcome:
         log.warning("session %s: the robot went away: %s", self.session_id, error)
@@ -198,19 +237,48 @@ class SessionRun:
         self.last_t = float(observation.t)
         truth_map = None
         if observation.truth is not None:
-            if self.first_truth is None:
-                self.first_truth = observation.truth
             truth = Pose(*observation.truth)
             self.last_truth = truth
-            # The map frame is the first pose: estimate in the world = first truth ⊕ estimate.
-            world_estimate = compose(self.first_truth, estimate.best_pose)
-            self.last_position_error_m = math.hypot(
-                world_estimate.x - truth.x, world_estimate.y - truth.y
-            )
-            in_map = relative(self.first_truth, truth)
+            if self.map_to_world is None:  # an older log, and no world: its first pose
+                self.map_to_world = truth
+            in_map = truth if self.map_to_world == ORIGIN else relative(self.map_to_world, truth)
+            best = estimate.best_pose
+            self.last_position_error_m = math.hypot(best.x - in_map.x, best.y - in_map.y)
             truth_map = (in_map.x, in_map.y, wrap_angle(in_map.theta))
         self.view.apply(estimate, truth_map)
+        self._measure_live_coverage()
         self.view.set_status(state, self.stats())
+
+    def _measure_live_coverage(self) -> None:
+        """The live map's coverage, when due (see COVERAGE_INTERVAL_S)."""
+        if self.source.world is None or time.monotonic() < self._coverage_due:
+            return
+        self._reachable_floor()  # made once, not timed
+        started = time.monotonic()
+        self._measure_coverage(self.engine.best_map(rebuild=False))
+        took_s = time.monotonic() - started
+        self._coverage_due = started + max(COVERAGE_INTERVAL_S, took_s / COVERAGE_TIME_SHARE)
+
+    def snapshot_map(self, rebuild: bool) -> OccupancyGrid:
+        """The map a snapshot writes (``engine.best_map``); the coverage figure is measured
+        on it, so that stats.json says what the files hold."""
+        grid = self.engine.best_map(rebuild=rebuild)
+        self._measure_coverage(grid)
+        return grid
+
+    def _measure_coverage(self, grid: OccupancyGrid) -> None:
+        """Coverage of ``grid`` (backend.sim.coverage), in the simulator and in replays of
+        simulator logs whose world is known."""
+        floor = self._reachable_floor()
+        if floor is not None and self.map_to_world is not None:
+            self._coverage = coverage(floor, grid, self.map_to_world)
+
+    def _reachable_floor(self) -> ReachableFloor | None:
+        """The world's reachable floor, made on first use (None without a world)."""
+        world = self.source.world
+        if self._floor is None and world is not None:
+            self._floor = reachable_floor(world, self.source.link.robot.radius_m)
+        return self._floor
 
     def stats(self) -> dict[str, Any]:
         """Figures for the API and the frames; NaN where not known (yet)."""
@@ -229,6 +297,7 @@ class SessionRun:
             "robot_time_s": self.last_t,
             "known_area_m2": known_m2,
             "right_angle_confidence": self.engine.right_angle_confidence,  # None: prior off
+            "finish_reason": self.finish_reason,  # None until the run finishes
         }
         link = self.source.link
         if self.source.kind == "ev3":  # a real robot: is it there right now?
@@ -236,9 +305,8 @@ class SessionRun:
             stats["link_error"] = link.last_error
         world = self.source.world
         if world is not None:
-            free_m2 = self._free_area_m2
             stats["position_error_m"] = self.last_position_error_m
-            stats["coverage"] = min(1.0, known_m2 / free_m2) if free_m2 > 0 else math.nan
+            stats["coverage"] = self._coverage  # of the last map measured (_measure_coverage)
             stats["bumps"] = link.bumps
         return stats
 

@@ -11,6 +11,8 @@ Every active state (created, running, paused, disconnected) can stop (-> finishe
 step or a run ends by itself at the step limit, when the policy is done, when a replay
 runs out (finished), when the robot goes away (disconnected: it can be started again)
 or on an error (failed). Reset takes any state back to created.
+
+A finished session says why it finished (:class:`FinishReason`).
 """
 
 from __future__ import annotations
@@ -35,3 +37,12 @@ class SessionState(StrEnum):
     def can_start(self) -> bool:
         """``start`` and ``step`` may leave this state: every active one but running."""
         return self.active and self is not SessionState.RUNNING
+
+
+class FinishReason(StrEnum):
+    """Why a session finished; the REST record, its stats and the frames say it beside the state."""
+
+    EXPLORED = "explored"  # the policy is done (exploring: no reachable frontier is left)
+    STEP_LIMIT = "step limit"  # it took max_steps scans
+    STOPPED = "stopped"  # the user stopped it
+    LOG_ENDED = "log ended"  # a replay played its whole log

@@ -24,11 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from backend.service.session_state import SessionState
+from backend.service.session_state import FinishReason, SessionState
 
 DB_NAME = "ev3slam.sqlite3"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
+# The first version; a new database gets it, then every migration below.
 _SCHEMA = """
 CREATE TABLE worlds (
     id TEXT PRIMARY KEY,
@@ -58,6 +59,11 @@ CREATE TABLE sessions (
     updated REAL NOT NULL
 );
 """
+
+# The script that takes a database from the version before to this one.
+_MIGRATIONS = {
+    2: "ALTER TABLE sessions ADD COLUMN finish_reason TEXT;",  # why a finished session ended
+}
 
 
 def new_id() -> str:
@@ -101,6 +107,7 @@ class SessionRecord:
     snapshot_at: float | None
     created: float
     updated: float
+    finish_reason: FinishReason | None = None  # set when the state is finished
 
 
 class Storage:
@@ -132,9 +139,13 @@ class Storage:
                     f"{self.data_dir / DB_NAME} has schema version {version}; this program "
                     f"knows up to {SCHEMA_VERSION} — use a newer version or another --data-dir"
                 )
-            if version == 0:  # one script, one transaction: a crash leaves no half schema
+            # One script, one transaction per version: a crash leaves no half schema.
+            if version == 0:
+                self._db.executescript("BEGIN;" + _SCHEMA + "PRAGMA user_version = 1; COMMIT;")
+                version = 1
+            for target in range(version + 1, SCHEMA_VERSION + 1):
                 self._db.executescript(
-                    "BEGIN;" + _SCHEMA + f"PRAGMA user_version = {SCHEMA_VERSION}; COMMIT;"
+                    "BEGIN;" + _MIGRATIONS[target] + f"PRAGMA user_version = {target}; COMMIT;"
                 )
 
     # ------------------------------------------------------------------ paths
@@ -202,22 +213,24 @@ class Storage:
     # --------------------------------------------------------------- sessions
 
     def add_session(self, record: SessionRecord) -> None:
+        row = {
+            "id": record.id,
+            "world_id": record.world_id,
+            "log_id": record.log_id,
+            "settings_json": json.dumps(record.settings),
+            "state": str(record.state),
+            "steps": record.steps,
+            "stats_json": json.dumps(record.stats),
+            "error": record.error,
+            "snapshot_at": record.snapshot_at,
+            "created": record.created,
+            "updated": record.updated,
+            "finish_reason": record.finish_reason,
+        }
         with self._lock:
             self._db.execute(
-                "INSERT INTO sessions VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    record.id,
-                    record.world_id,
-                    record.log_id,
-                    json.dumps(record.settings),
-                    str(record.state),
-                    record.steps,
-                    json.dumps(record.stats),
-                    record.error,
-                    record.snapshot_at,
-                    record.created,
-                    record.updated,
-                ),
+                f"INSERT INTO sessions ({', '.join(row)}) VALUES ({', '.join('?' * len(row))})",
+                tuple(row.values()),
             )
 
     def update_session(
@@ -225,16 +238,21 @@ class Storage:
         session_id: str,
         *,
         state: SessionState | None = None,
+        finish_reason: FinishReason | None = None,
         steps: int | None = None,
         stats: dict[str, Any] | None = None,
         error: str | None = None,
         clear_error: bool = False,
         snapshot_at: float | None = None,
     ) -> None:
-        """Change the given fields (others stay) and stamp ``updated``."""
+        """Change the given fields (others stay) and stamp ``updated``.
+
+        ``finish_reason`` goes with the state: a state given without one clears it.
+        """
         fields: dict[str, Any] = {"updated": time.time()}
         if state is not None:
             fields["state"] = str(state)
+            fields["finish_reason"] = str(finish_reason) if finish_reason is not None else None
         if steps is not None:
             fields["steps"] = steps
         if stats is not None:
@@ -296,4 +314,5 @@ def _session(row: sqlite3.Row) -> SessionRecord:
         snapshot_at=row["snapshot_at"],
         created=float(row["created"]),
         updated=float(row["updated"]),
+        finish_reason=FinishReason(row["finish_reason"]) if row["finish_reason"] else None,
     )

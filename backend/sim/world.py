@@ -505,9 +505,9 @@ def _most_open_axis_heading(fits: np.ndarray, row: int, col: int) -> float:
     """The axis heading (0, 90, 180 or -90 degrees) along which the robot can drive furthest
     from cell (row, col); ``fits`` marks the cells where the robot's disc fits.
 
-    Only the image's axes: the map frame is the robot's first pose, so an oblique
-    start would save the map rotated against the image. Ties go to the first of
-    +x, +y, -x, -y.
+    Only the image's axes: a robot set down by hand stands square to the maze, and its
+    first moves then run along the image's walls rather than across them. Ties go to the
+    first of +x, +y, -x, -y.
     """
     ahead = (fits[row, col:], fits[row::-1, col], fits[row, col::-1], fits[row:, col])
     runs = [int(np.argmin(ray)) if not ray.all() else ray.size for ray in ahead]

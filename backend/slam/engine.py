@@ -30,13 +30,15 @@ particles still filter the pose, but there is one map, updated from the best pos
 
 API (stable; the live service and the offline runner call it):
 
-    engine = SlamEngine(sensor, SlamSettings.for_sensor(sensor, particles=100))
+    engine = SlamEngine(sensor, SlamSettings.for_sensor(sensor, particles=100), start_pose)
     estimate = engine.update(observation)    # -> SlamEstimate, once per scan
     grid = engine.best_map()                 # -> OccupancyGrid (dense, rows-down, + trajectory)
     engine.memory_bytes_per_particle()
 
-Frames: the first observation's odometry pose is the map frame's origin
-(0, 0, 0); every pose the engine returns is in that map frame.
+Frames: the first observation's odometry pose is placed at ``start_pose`` of
+the map frame, (0, 0, 0) unless the caller knows better: a simulated run starts
+at the world's start pose, so that its map lies on the world image cell for cell.
+Every pose, map, tile and trajectory the engine returns is in that map frame.
 """
 
 from __future__ import annotations
@@ -64,10 +66,12 @@ from backend.slam.settings import SlamSettings
 from backend.slam.trajectory import AncestryTrajectories
 from backend.slam.wall_directions import WallDirections, WallSegments, wall_segments
 
+ORIGIN = Pose(0.0, 0.0, 0.0)
+
 
 @dataclass(frozen=True)
 class SlamEstimate:
-    """What one update returns. Poses are in the map frame (first odometry pose = origin)."""
+    """What one update returns. Poses are in the map frame (first odometry pose = start pose)."""
 
     step: int  # 0 for the first observation, counting every update call
     t: float
@@ -94,8 +98,16 @@ class SlamEstimate:
 class SlamEngine:
     """The particle filter and its maps; one instance per run."""
 
-    def __init__(self, sensor: SensorGeometry, settings: SlamSettings | None = None) -> None:
+    def __init__(
+        self,
+        sensor: SensorGeometry,
+        settings: SlamSettings | None = None,
+        start_pose: Pose = ORIGIN,
+    ) -> None:
+        """``start_pose``: where the first observation's odometry pose lies in the map frame."""
         self.sensor = sensor
+        x, y, theta = (float(v) for v in start_pose)
+        self.start_pose = Pose(x, y, theta if -math.pi <= theta < math.pi else wrap_angle(theta))
         self.settings = settings if settings is not None else SlamSettings.for_sensor(sensor)
         s = self.settings
         n = s.particles
@@ -117,11 +129,11 @@ class SlamEngine:
         self._walls = (
             WallDirections(n, s.wall_outlier_share, s.wall_gain) if s.rectilinear_walls else None
         )
-        self._poses = np.zeros((n, 3))
+        self._poses = np.tile(np.array(self.start_pose, dtype=np.float64), (n, 1))
         self._weights = np.full(n, 1.0 / n)
         self._best = 0
         self._odom0: Pose | None = None
-        self._last_odom = Pose(0.0, 0.0, 0.0)  # odometry (map-aligned) at the last processed step
+        self._last_odom = self.start_pose  # odometry (map frame) at the last processed step
         self._history = AncestryTrajectories()
         self._scans: list[np.ndarray] = []  # the processed scans, for the export's map rebuild
         self._scan_odometry: list[Pose] = []  # the odometry (map frame) at each processed scan
@@ -149,7 +161,7 @@ class SlamEngine:
         self._settled = False
         if self._odom0 is None:
             self._odom0 = odom
-        local = relative(self._odom0, odom)
+        local = self._in_map_frame(odom)
         resampled = False
         processed = True
         if not self._history:
@@ -171,6 +183,13 @@ class SlamEngine:
         self._step += 1
         return estimate
 
+    def _in_map_frame(self, odom: Pose) -> Pose:
+        """An odometry pose in the map frame: its motion since the first observation, from
+        ``start_pose`` (at the origin composing would only add rounding, so it is skipped)."""
+        assert self._odom0 is not None
+        moved = relative(self._odom0, odom)
+        return moved if self.start_pose == ORIGIN else compose(self.start_pose, moved)
+
     def _moved_enough(self, delta: OdometryDelta) -> bool:
         """GMapping's rule: filter a scan after min_travel_m of travel or min_turn_rad of
         turning since the last filtered one; a threshold of 0 is no threshold, both 0 is
@@ -183,12 +202,10 @@ class SlamEngine:
         )
 
     def _first_scan(self, ranges: np.ndarray) -> None:
-        """All particles start at the origin and share the map of the first scan."""
-        origin = self._poses[:1]
-        fx, fy = free_cells(
-            origin[0], ranges, self.sensor, self.settings.resolution_m, self._mapper
-        )
-        integrate_hits(self._hits, np.array([0]), origin, ranges, self.sensor, self._mapper)
+        """All particles start at the start pose and share the map of the first scan."""
+        start = self._poses[:1]
+        fx, fy = free_cells(start[0], ranges, self.sensor, self.settings.resolution_m, self._mapper)
+        integrate_hits(self._hits, np.array([0]), start, ranges, self.sensor, self._mapper)
         self._free.add(np.array(0), fx, fy, self._mapper.log_odds_miss, cells_unique=True)
         if self._rbpf:
             self._hits.share(0)

@@ -88,7 +88,7 @@ class LoopCloser:
         self, path: np.ndarray, odometry: np.ndarray, scans: list[np.ndarray]
     ) -> np.ndarray:
         """The corrected path ``(K, 3)`` from the filter's ``path``, the odometry poses at the
-        same scans ``(K, 3)`` and the scans' ranges; pose 0 stays the origin."""
+        same scans ``(K, 3)`` and the scans' ranges; pose 0 (the start pose) stays."""
         path = np.asarray(path, dtype=np.float64)
         odometry = np.asarray(odometry, dtype=np.float64)
         if path.shape != odometry.shape or path.shape[0] != len(scans):

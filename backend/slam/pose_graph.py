@@ -15,7 +15,7 @@ Loop-closure edges may be wrong, so they can be marked ``robust``: their weight
 falls off as ``1 / (1 + chi² / c²)`` (a Cauchy kernel; chi is the error in standard
 deviations, c = ``robust_sd``), so a bad match far outside its stated accuracy hardly
 pulls at all, and the path bends a little instead of breaking. Pose 0 is held fixed (it is the
-map frame's origin).
+run's start pose, which anchors the map frame).
 
 The normal equations are solved densely: a few hundred poses (loop closure
 optimises keyframes, see ``loop_closure``) take a fraction of a second.
@@ -125,7 +125,7 @@ def optimise(
                 rows = (3 * a_idx[:, None, None] + blocks[None, :, None]).repeat(3, axis=2)
                 cols = (3 * c_idx[:, None, None] + blocks[None, None, :]).repeat(3, axis=1)
                 np.add.at(h, (rows, cols), np.einsum("eac,ecd->ead", weighted, c_jac))
-        # Pose 0 is the map frame's origin: it is held, so only the others are solved for.
+        # Pose 0 is the start pose, which anchors the map frame: held, only the others are solved.
         step = np.zeros((k, 3))
         step[1:] = np.linalg.solve(h[3:, 3:], -b[3:]).reshape(k - 1, 3)
         x += step

@@ -19,7 +19,8 @@ export interface World {
   created: number | null;
 }
 
-export type Policy = "wall-follow" | "teleop";
+/** explore: frontier exploration, done when no reachable frontier is left (the default). */
+export type Policy = "explore" | "wall-follow" | "teleop";
 /** What drives a session: the simulator, a replayed log, or a real EV3. */
 export type SessionSource = "sim" | "log" | "ev3";
 
@@ -39,6 +40,8 @@ export interface SessionInfo {
   world_id: string | null;
   log_id: string | null;
   state: SessionState;
+  /** Why a finished session finished (explored, step limit, stopped, log ended); else null. */
+  finish_reason: string | null;
   steps: number;
   settings: {
     particles?: number;

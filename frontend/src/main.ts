@@ -29,7 +29,7 @@ import { SessionModel } from "./model";
 import type { Frame } from "./protocol";
 import { Renderer } from "./renderer";
 import { LogReplay } from "./replay";
-import { canGoOn, isActive, isHalted, type ShownState } from "./session_state";
+import { canGoOn, isActive, isHalted, type ShownState, stateLabel } from "./session_state";
 import { formatStats, showStats } from "./stats";
 import { describeLink, type LinkState, SessionStream } from "./stream";
 import { browserSurfaces } from "./tile_cache";
@@ -224,8 +224,9 @@ class Dashboard {
       origin: world.origin,
       width_px: world.width_px,
       height_px: world.height_px,
-      map_to_world: world.start,
+      map_to_world: [0, 0, 0], // a simulated session maps in the world frame
     };
+    this.renderer.previewStart = world.start;
     if (this.session === null || this.session.world_id !== world.id) {
       this.detach();
       this.renderer.view.userMoved = false;
@@ -376,7 +377,7 @@ class Dashboard {
     this.settings = {
       source: info.settings.source ?? (info.log_id ? "log" : "sim"),
       world_id: info.world_id ?? "",
-      policy: (info.settings.policy ?? "wall-follow") as Policy,
+      policy: (info.settings.policy ?? "explore") as Policy,
       particles: Number(info.settings.particles ?? 0),
       max_steps: Number(info.settings.max_steps ?? 0),
       speed: Number(info.settings.speed ?? 0),
@@ -465,8 +466,9 @@ class Dashboard {
     this.shownState = model.state;
     showStats(document, formatStats(model.stats, this.settings?.max_steps ?? null, model.step));
     if (this.settings?.source === "ev3") this.ev3.showLink(model.stats.link_connected, model.stats.link_error);
+    const label = stateLabel(model.state, model.stats.finish_reason);
+    if (this.badge.textContent !== label) this.badge.textContent = label;
     if (stateChanged) {
-      this.badge.textContent = model.state === "none" ? "no session" : model.state;
       this.badge.dataset["state"] = model.state;
       this.updateButtons();
       if (isHalted(model.state) && this.session !== null) {

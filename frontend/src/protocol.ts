@@ -66,6 +66,8 @@ export interface Stats {
   /** EV3 sessions: whether the link to the brick is up, and why not. */
   link_connected?: boolean | null;
   link_error?: string | null;
+  /** Why a finished session finished: explored, step limit, stopped, log ended; else null. */
+  finish_reason?: string | null;
 }
 
 /** Where the world image lies relative to the SLAM map frame (simulator snapshots only). */
@@ -135,7 +137,8 @@ function view(buffer: ArrayBuffer, dtype: DType, byteOffset: number, length: num
  * Parse one frame. `buffer` must be the frame alone, starting at byte 0 of the ArrayBuffer
  * (as a WebSocket with `binaryType = "arraybuffer"` delivers it), so sections can be viewed
  * in place. Throws FrameError for anything malformed, a session state this dashboard does not
- * know included (its buttons would not know what to offer).
+ * know included (its buttons would not know what to offer), and a finish reason that is not
+ * text (a reason it does not know is shown as it comes).
  */
 export function decodeFrame(buffer: ArrayBuffer): Frame {
   if (buffer.byteLength < HEADER_BYTES) {
@@ -219,6 +222,11 @@ export function decodeFrame(buffer: ArrayBuffer): Frame {
   if (!isSessionState(state)) {
     const found = state === undefined ? "no session state" : `unknown session state ${JSON.stringify(state)}`;
     throw new FrameError(`${found}, expected one of ${SESSION_STATES.join(", ")}`);
+  }
+  const stats = (meta as { stats?: { finish_reason?: unknown } | null }).stats;
+  const reason = stats?.finish_reason;
+  if (reason !== undefined && reason !== null && typeof reason !== "string") {
+    throw new FrameError(`the finish reason ${JSON.stringify(reason)} is not text`);
   }
   return { type, version, meta: meta as FrameMeta, sections };
 }

@@ -99,8 +99,10 @@ export class Renderer {
   private needsDraw = true;
   private running = false;
   private worldImage: { url: string; image: HTMLCanvasElement | null } | null = null;
-  /** A world to show before any session exists: the selected world, from its start pose. */
+  /** A world to show before any session exists: the selected world, in the world frame. */
   preview: WorldPlacement | null = null;
+  /** Where the robot of the preview starts (the preview's map frame). */
+  previewStart: [number, number, number] = [0, 0, 0];
   /** Called after each drawn frame (the stats panel hooks in here). */
   onDrawn: (() => void) | null = null;
   /**
@@ -281,7 +283,7 @@ export class Renderer {
     if (this.layers.particles) this.drawParticles();
     if (this.layers.truth && model.truth !== null) this.drawRobot(model.truth, true);
     if (model.pose !== null) this.drawRobot(model.pose, false);
-    else if (world !== null && model.sessionId === null) this.drawRobot([0, 0, 0], false);
+    else if (world !== null && model.sessionId === null) this.drawRobot(this.previewStart, false);
     this.drawScaleBar();
 
     this.framesDrawn += 1;

@@ -41,6 +41,16 @@ export function canGoOn(state: ShownState, source: SessionSource): boolean {
 }
 
 /**
+ * The state badge's words: the state, and for a finished session why it finished
+ * ("finished · explored"); "no session" when none is shown.
+ */
+export function stateLabel(state: ShownState, finishReason: string | null | undefined): string {
+  if (state === "none") return "no session";
+  if (state === "finished" && finishReason) return `finished · ${finishReason}`;
+  return state;
+}
+
+/**
  * The run has halted: paused, disconnected, or ended (finished or failed). The server then
  * writes a final snapshot, so the page waits for it before offering the map files.
  */

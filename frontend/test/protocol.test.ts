@@ -138,6 +138,21 @@ describe("decodeFrame", () => {
     }
   });
 
+  test("a finished session's stats say why it finished; before that, or from an older server, nothing", () => {
+    for (const reason of ["explored", "step limit", "stopped", "log ended", "a reason to come"]) {
+      const stats = { steps: 40, finish_reason: reason };
+      const frame = decodeFrame(buildFrame(2, { ...META, state: "finished", stats }, []));
+      if (frame.type !== "update") throw new Error(`an update frame, not ${frame.type}`);
+      assert.equal(frame.meta.stats.finish_reason, reason);
+    }
+    const running = decodeFrame(buildFrame(2, { ...META, stats: { steps: 3, finish_reason: null } }, []));
+    if (running.type !== "update") throw new Error(`an update frame, not ${running.type}`);
+    assert.equal(running.meta.stats.finish_reason, null);
+    const older = decodeFrame(buildFrame(2, META, []));
+    if (older.type !== "update") throw new Error(`an update frame, not ${older.type}`);
+    assert.equal(older.meta.stats.finish_reason, undefined);
+  });
+
   test("an error frame has its detail", () => {
     const frame = decodeFrame(buildFrame(3, { type: "error", protocol: 1, detail: "no such session", status: 404 }, []));
     assert.equal(frame.type, "error");
@@ -187,6 +202,11 @@ describe("decodeFrame", () => {
           { name: "scan", dtype: "f32", shape: [3, 2], bytes: bytesOf(new Float32Array([1, 2])) },
         ]),
       /does not fit 8 bytes/,
+    ],
+    [
+      "a finish reason that is not text",
+      () => buildFrame(2, { ...META, state: "finished", stats: { finish_reason: 3 } }, []),
+      /finish reason 3 is not text/,
     ],
     [
       "an unknown dtype",

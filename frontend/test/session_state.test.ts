@@ -6,7 +6,15 @@
 import assert from "node:assert/strict";
 import { describe, test } from "node:test";
 
-import { canGoOn, isActive, isHalted, isSessionState, SESSION_STATES, type ShownState } from "../src/session_state";
+import {
+  canGoOn,
+  isActive,
+  isHalted,
+  isSessionState,
+  SESSION_STATES,
+  type ShownState,
+  stateLabel,
+} from "../src/session_state";
 
 const SHOWN: readonly ShownState[] = [...SESSION_STATES, "none", "connecting"];
 
@@ -39,5 +47,14 @@ describe("session states", () => {
     assert.deepEqual(where((state) => canGoOn(state, "sim")), ["created", "paused"]);
     assert.deepEqual(where((state) => canGoOn(state, "log")), ["created", "paused"]);
     assert.deepEqual(where((state) => canGoOn(state, "ev3")), ["created", "paused", "disconnected"]);
+  });
+
+  test("the badge names the state, and for a finished session why it finished", () => {
+    assert.equal(stateLabel("finished", "explored"), "finished · explored");
+    assert.equal(stateLabel("finished", "log ended"), "finished · log ended");
+    assert.equal(stateLabel("finished", null), "finished"); // an older server says no reason
+    assert.equal(stateLabel("running", null), "running");
+    assert.equal(stateLabel("created", "explored"), "created"); // only a finished run has one
+    assert.equal(stateLabel("none", undefined), "no session");
   });
 });

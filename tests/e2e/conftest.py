@@ -197,12 +197,14 @@ class Dashboard:
 
     def configure(
         self,
-        policy: str = "wall-follow",
+        policy: str | None = "wall-follow",
         max_steps: int = 200,
         speed: str = "0",
         particles: int = 50,
     ) -> None:
-        self.page.select_option("#policy", policy)
+        """The Run panel's settings; ``policy=None`` keeps the page's default."""
+        if policy is not None:
+            self.page.select_option("#policy", policy)
         self.page.fill("#max-steps", str(max_steps))
         self.page.fill("#particles", str(particles))
         self.page.select_option("#speed", speed)

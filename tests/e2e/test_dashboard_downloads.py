@@ -98,6 +98,6 @@ def test_download_the_map(
     session = dashboard.hook("sessionId")
     page.reload()
     dashboard.wait_for(f"h.sessionId === '{session}' && h.tileCount > 0")
-    expect(page.locator("#state-badge")).to_have_text("finished")
+    expect(page.locator("#state-badge")).to_have_text("finished · step limit")
     expect(page.get_by_test_id("download-zip")).to_have_attribute("href", re.compile("map.zip$"))
     assert page_errors == []

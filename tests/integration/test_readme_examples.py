@@ -34,3 +34,4 @@ def test_readme_examples_run(tmp_path: Path) -> None:
         assert result.returncode == 0, f"{shlex.join(argv)} failed:\n{result.stderr}"
     assert (tmp_path / "run.jsonl").is_file()
     assert (tmp_path / "run-map" / "map.pgm").is_file()
+    assert (tmp_path / "explore-map" / "map.pgm").is_file()  # the explore example's map

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import socket
 import subprocess
 import sys
@@ -109,6 +110,23 @@ def test_an_ev3_session_drives_maps_and_reports_the_robot(
     assert float(rows[-1].split(",")[1]) == pytest.approx(0.05, abs=0.02)
     log = client.get(f"/api/sessions/{session_id}/log.jsonl").text
     assert '"source": "ev3"' in log.splitlines()[0]
+    assert client.delete(f"/api/sessions/{session_id}").status_code == 204
+
+
+def test_an_ev3_session_can_explore(client: TestClient, agent_port: int) -> None:
+    body = {"source": "ev3", "host": "127.0.0.1", "port": agent_port, "token": TOKEN}
+    reply = client.post("/api/sessions", json={**body, "policy": "explore", "particles": 20})
+    assert reply.status_code == 201, reply.text
+    session_id = reply.json()["id"]
+    for _ in range(3):
+        info = client.post(f"/api/sessions/{session_id}/control", json={"action": "step"}).json()
+    assert info["settings"]["policy"] == "explore" and info["steps"] == 3
+    client.post(f"/api/sessions/{session_id}/control", json={"action": "stop"})
+    info = client.get(f"/api/sessions/{session_id}").json()
+    assert (info["state"], info["finish_reason"]) == ("finished", "stopped")
+    rows = client.get(f"/api/sessions/{session_id}/trajectory.csv").text.splitlines()
+    (x0, y0), (x, y) = ((float(v) for v in row.split(",")[1:3]) for row in (rows[1], rows[-1]))
+    assert math.hypot(x - x0, y - y0) > 0.05  # it drove off towards a frontier
     assert client.delete(f"/api/sessions/{session_id}").status_code == 204
 
 

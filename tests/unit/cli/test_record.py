@@ -8,7 +8,7 @@ import pytest
 
 from backend.cli import main
 from backend.logs.jsonl import read_jsonl_log
-from backend.sim.world import BUNDLED_WORLDS_DIR
+from backend.sim.world import BUNDLED_WORLDS_DIR, load_world
 
 LABYRINTH = BUNDLED_WORLDS_DIR / "labyrinth.yaml"
 
@@ -31,6 +31,7 @@ def test_writes_the_log_format_of_the_design(tmp_path: Path) -> None:
     assert header["sensor"]["max_range"] == pytest.approx(0.7)
     assert header["robot"]["wheel_diameter"] == pytest.approx(0.056)
     assert header["world"] == "labyrinth" and header["seed"] == 5
+    assert header["start"] == list(load_world(LABYRINTH).start)  # SLAM maps in the world frame
     steps = [json.loads(line) for line in lines[1:]]
     assert len(steps) == 25
     assert all(s["type"] == "step" and len(s["scan"]) == 36 for s in steps)
@@ -103,3 +104,28 @@ def test_runs_as_a_module_from_the_shell(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     assert "wrote 3 steps" in result.stderr
     assert len(out.read_text().splitlines()) == 4
+
+
+def test_explore_finishes_by_itself_and_writes_a_log_slam_maps(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "explore.jsonl"
+    arena = BUNDLED_WORLDS_DIR / "arena.yaml"
+    argv = ["record", "--world", str(arena), "--policy", "explore", "--steps", "300"]
+    assert main([*argv, "--particles", "30", "--out", str(out)]) == 0
+    assert "the policy was done" in capsys.readouterr().err
+    log = read_jsonl_log(out)
+    assert log.header.meta["policy"] == "explore"
+    scans = len(list(log.steps))
+    assert 0 < scans < 300  # no reachable frontier left, long before the step limit
+
+    assert main(["slam", str(out), "--out", str(tmp_path / "map")]) == 0
+    stats = json.loads((tmp_path / "map" / "stats.json").read_text())
+    assert stats["scans"] == scans
+    assert (tmp_path / "map" / "map.pgm").is_file()
+
+
+def test_particles_must_be_positive(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["record", "--world", str(LABYRINTH), "--policy", "explore", "--particles", "0"]
+    assert main([*argv, "--out", str(tmp_path / "x.jsonl")]) == 2
+    assert "--particles" in capsys.readouterr().err

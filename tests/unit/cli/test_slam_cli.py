@@ -183,3 +183,25 @@ def test_walls_flag_switches_the_right_angle_prior(tmp_path: Path) -> None:
     assert run_cli([str(log), "--out", str(out), "--particles", "10", "--walls", "any"]) == 0
     stats = json.loads((out / "stats.json").read_text())
     assert stats["rectilinear_walls"] is False and stats["right_angle_confidence"] is None
+
+
+def test_a_log_with_its_start_pose_is_mapped_in_the_world_frame(tmp_path: Path) -> None:
+    """The header's start places the first pose; a log without it starts at the origin."""
+    start = Pose(1.5, 0.75, math.pi / 2)
+    log = tmp_path / "run.jsonl"
+    write_log(log)
+    lines = log.read_text().splitlines()
+    header = json.loads(lines[0])
+    placed = tmp_path / "placed.jsonl"
+    placed.write_text("\n".join([json.dumps({**header, "start": list(start)}), *lines[1:]]) + "\n")
+    for path, first in ((log, Pose(0.0, 0.0, 0.0)), (placed, start)):
+        out = tmp_path / f"out-{path.stem}"
+        assert run_cli([str(path), "--out", str(out), "--particles", "8", "--seed", "1"]) == 0
+        rows = list(csv.reader((out / "trajectory.csv").open()))
+        np.testing.assert_allclose([float(v) for v in rows[1][1:]], list(first), atol=1e-12)
+        assert json.loads((out / "stats.json").read_text())["start_pose"] == list(first)
+    plain = np.load(tmp_path / "out-run" / "map.npy")
+    turned = np.load(tmp_path / "out-placed" / "map.npy")
+    assert (plain == 100).sum() == pytest.approx((turned == 100).sum(), rel=0.2)
+    origin = yaml.safe_load((tmp_path / "out-placed" / "map.yaml").read_text())["origin"]
+    assert origin[0] < start.x and origin[1] < start.y  # the map lies around the start

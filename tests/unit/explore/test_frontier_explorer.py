@@ -4,18 +4,21 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from backend.explore.actions import Move, Rotate
+from backend.explore.actions import Action, Move, Rotate
 from backend.explore.frontier_explorer import ExplorerSettings, FrontierExplorer, FrontierPolicy
 from backend.explore.grid_view import FREE, OCCUPIED, UNKNOWN
 from backend.explore.policy import run_policy
+from backend.explore.slam_view import SlamView
 from backend.links.sim_link import open_sim_link
 from backend.sim.world import BUNDLED_WORLDS_DIR, World, load_world
-from backend.slam.engine import SlamEngine, SlamEstimate
+from backend.slam.engine import SlamEngine
 from backend.slam.grid_map import OccupancyGrid
+from backend.slam.observation import Observation
 from backend.slam.pose import Pose, relative
 from backend.slam.settings import SlamSettings
 
 RES = 0.01
+STILL = Observation(t=0.0, odom=Pose(0.0, 0.0, 0.0), ranges_m=np.full(36, np.nan))
 
 
 def occupancy(classes: np.ndarray) -> OccupancyGrid:
@@ -107,17 +110,28 @@ def test_gives_up_a_goal_the_robot_does_not_get_closer_to() -> None:
     assert len(explorer.blacklist) == 1
 
 
-def test_the_policy_adapter_asks_for_the_latest_estimate() -> None:
+def test_the_policy_plans_on_the_slam_view_and_builds_the_map_once() -> None:
     grid = occupancy(half_known_room())
-    asked: list[int] = []
+    built: list[int] = []
 
-    def latest() -> tuple[Pose, OccupancyGrid]:
-        asked.append(1)
-        return Pose(0.3, 0.4, 0.0), grid
+    def live_map() -> OccupancyGrid:
+        built.append(1)
+        return grid
 
-    policy = FrontierPolicy(FrontierExplorer(), latest)
-    assert_small_turn_then_full_step(policy.decide(None))  # type: ignore[arg-type]
-    assert asked == [1]
+    policy = FrontierPolicy(FrontierExplorer())
+    slam = SlamView(Pose(0.3, 0.4, 0.0), np.zeros((3, 3)), live_map)
+    assert policy.needs_map
+    assert_small_turn_then_full_step(policy.decide(STILL, slam))
+    assert built == [1]
+
+
+def test_the_policy_needs_slam_beside_it() -> None:
+    policy = FrontierPolicy(FrontierExplorer())
+    with pytest.raises(ValueError, match="SLAM"):
+        policy.decide(STILL, None)
+    link = open_sim_link(load_world(BUNDLED_WORLDS_DIR / "arena.yaml"))
+    with pytest.raises(ValueError, match="SLAM engine"):
+        run_policy(link, policy, 5)
 
 
 # --- closed loop: the simulated EV3, the SLAM engine and the explorer -----------------------
@@ -163,17 +177,23 @@ def test_explores_a_bundled_world_to_the_end_by_itself(
     link = open_sim_link(world, seed=seed)
     engine = SlamEngine(link.sensor, SlamSettings.for_sensor(link.sensor))
     explorer = FrontierExplorer(ExplorerSettings(robot_radius_m=link.robot.radius_m))
-    estimates: list[SlamEstimate] = []
+    frontier_policy = FrontierPolicy(explorer)
+    planned: list[Pose] = []  # the SLAM pose of every step, as the policy saw it
     truths: list[Pose] = []
 
-    def take(observation: object) -> None:
-        truths.append(observation.truth)  # type: ignore[attr-defined]
-        estimates.append(engine.update(observation))  # type: ignore[arg-type]
+    class Watched:
+        needs_map = True
 
-    policy = FrontierPolicy(
-        explorer, lambda: (estimates[-1].best_pose, engine.best_map(rebuild=False))
-    )
-    scans = run_policy(link, policy, max_scans, on_observation=take)
+        def decide(self, observation: Observation, slam: SlamView | None) -> list[Action] | None:
+            assert slam is not None
+            planned.append(slam.best_pose)
+            return frontier_policy.decide(observation, slam)
+
+    def take(observation: Observation) -> None:
+        assert observation.truth is not None
+        truths.append(observation.truth)
+
+    scans = run_policy(link, Watched(), max_scans, on_observation=take, engine=engine)
 
     assert explorer.done and scans < max_scans  # it stopped by itself
     share = known_share(world, engine.best_map(rebuild=False), truths[0], link.robot.radius_m)
@@ -183,7 +203,7 @@ def test_explores_a_bundled_world_to_the_end_by_itself(
     assert not world.is_wall(path[:, 0], path[:, 1]).any()
     # The SLAM pose it planned with stayed close to the truth (in the map frame).
     errors = [
-        math.dist((e.best_pose.x, e.best_pose.y), relative(truths[0], t)[:2])
-        for e, t in zip(estimates, truths, strict=True)
+        math.dist((p.x, p.y), relative(truths[0], t)[:2])
+        for p, t in zip(planned, truths, strict=True)
     ]
     assert float(np.mean(errors)) < 0.1

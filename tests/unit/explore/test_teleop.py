@@ -33,19 +33,19 @@ def test_unknown_key_says_what_is_allowed() -> None:
 
 def test_plays_one_command_per_scan_then_finishes() -> None:
     policy = TeleopPolicy("wad", finish_when_idle=True)
-    first = policy.decide(OBSERVATION)
-    second = policy.decide(OBSERVATION)
-    third = policy.decide(OBSERVATION)
+    first = policy.decide(OBSERVATION, None)
+    second = policy.decide(OBSERVATION, None)
+    third = policy.decide(OBSERVATION, None)
     assert first == [Move(STEP_M)]
     assert second is not None and isinstance(second[0], Rotate) and second[0].angle_rad > 0
     assert third is not None and isinstance(third[0], Rotate) and third[0].angle_rad < 0
     assert math.isclose(second[0].angle_rad, -third[0].angle_rad)
-    assert policy.decide(OBSERVATION) is None
+    assert policy.decide(OBSERVATION, None) is None
 
 
 def test_live_teleop_waits_for_commands() -> None:
     policy = TeleopPolicy()
-    assert policy.decide(OBSERVATION) == []
+    assert policy.decide(OBSERVATION, None) == []
     policy.push("s")
     assert policy.pending == 1
-    assert policy.decide(OBSERVATION) == [Move(-STEP_M)]
+    assert policy.decide(OBSERVATION, None) == [Move(-STEP_M)]

@@ -38,11 +38,11 @@ def wall_on_the_right(distance_m: float) -> dict[int, float]:
 
 def test_turns_to_the_nearest_wall_then_approaches_it() -> None:
     policy = WallFollowPolicy(IR)
-    actions = policy.decide(observation({90: 0.5, 180: 0.3}))
+    actions = policy.decide(observation({90: 0.5, 180: 0.3}), None)
     assert actions == [Rotate(pytest.approx(math.pi))]
     assert policy.phase is Phase.APPROACH
-    assert policy.decide(observation({0: 0.3})) == [Move(pytest.approx(0.08))]
-    assert policy.decide(observation({0: 0.15})) == [Rotate(math.pi / 2)]
+    assert policy.decide(observation({0: 0.3}), None) == [Move(pytest.approx(0.08))]
+    assert policy.decide(observation({0: 0.15}), None) == [Rotate(math.pi / 2)]
     assert policy.phase is Phase.FOLLOW
 
 
@@ -53,18 +53,18 @@ def following(wall_distance_m: float = 0.15) -> WallFollowPolicy:
 
 
 def test_follows_a_straight_wall_forward_without_turning() -> None:
-    actions = following().decide(observation(wall_on_the_right(0.15)))
+    actions = following().decide(observation(wall_on_the_right(0.15)), None)
     assert actions == [Move(pytest.approx(0.08))]
 
 
 def test_turns_left_when_the_front_is_blocked() -> None:
     ranges = wall_on_the_right(0.15) | {0: 0.14, 10: 0.15, -10: 0.15}
-    actions = following().decide(observation(ranges))
+    actions = following().decide(observation(ranges), None)
     assert actions is not None and actions[-1] == Rotate(math.pi / 2)
 
 
 def test_turns_right_into_an_opening_on_the_right() -> None:
-    actions = following().decide(observation({0: 0.6}))
+    actions = following().decide(observation({0: 0.6}), None)
     assert actions is not None
     rotations = [a.angle_rad for a in actions if isinstance(a, Rotate)]
     assert rotations == [pytest.approx(-math.pi / 2)]
@@ -72,7 +72,7 @@ def test_turns_right_into_an_opening_on_the_right() -> None:
 
 
 def test_steers_back_towards_a_wall_that_is_too_far() -> None:
-    actions = following().decide(observation(wall_on_the_right(0.25)))
+    actions = following().decide(observation(wall_on_the_right(0.25)), None)
     assert actions is not None and isinstance(actions[0], Rotate)
     assert actions[0].angle_rad < 0  # turn right, towards the wall
 
@@ -81,8 +81,8 @@ def test_stops_at_its_time_limit() -> None:
     policy = WallFollowPolicy(IR, time_limit_s=10.0)
     first = Observation(t=100.0, odom=Pose(0, 0, 0), ranges_m=np.full(36, np.nan))
     late = Observation(t=110.0, odom=Pose(0, 0, 0), ranges_m=np.full(36, np.nan))
-    assert policy.decide(first) is not None
-    assert policy.decide(late) is None
+    assert policy.decide(first, None) is not None
+    assert policy.decide(late, None) is None
 
 
 def explore(world: World, steps: int, seed: int) -> tuple[np.ndarray, int]:

@@ -57,6 +57,18 @@ def test_round_trip_keeps_header_and_steps(tmp_path: Path) -> None:
     assert read[2].truth == pytest.approx(Pose(1, 2, 3))
 
 
+def test_the_start_pose_in_the_header_round_trips(tmp_path: Path) -> None:
+    """A simulator log says where in the world it starts; other logs say nothing."""
+    path = tmp_path / "run.jsonl"
+    start = Pose(0.255, 0.255, 1.5707959999999996)
+    header = LogHeader(sensor=SENSOR, meta={"source": "sim", "start": list(start)})
+    write_log(path, header, [step(0.0)])
+    assert json.loads(path.read_text().splitlines()[0])["start"] == list(start)
+    assert read_jsonl_log(path).header.start_pose == start  # exactly: floats in full
+    write_log(path, HEADER, [step(0.0)])
+    assert read_jsonl_log(path).header.start_pose is None
+
+
 def test_no_return_is_written_as_null_and_read_back_as_nan() -> None:
     record = json.loads(step_line(step(0.0, ranges=[0.25, math.nan, math.inf])))
     assert record["scan"] == [0.25, None, None]
@@ -120,6 +132,7 @@ def with_field(at: float, **fields: object) -> str:
         ([GOOD_HEADER, "[1, 2, 3]"], 2, "expected a JSON object"),
         ([GOOD_HEADER, '{"type": "note"}'], 2, 'expected "type": "step"'),
         ([GOOD_HEADER.replace('"sensor"', '"sensors"')], 1, "missing the field 'sensor'"),
+        ([GOOD_HEADER.replace('"sensor"', '"start": [1, 2], "sensor"')], 1, '"start" must be'),
     ],
 )
 def test_malformed_lines_name_their_line_number(

@@ -1,4 +1,5 @@
 import io
+import json
 import time
 import zipfile
 from collections.abc import Iterator
@@ -73,8 +74,10 @@ def test_run_to_the_step_limit(client: TestClient) -> None:
     assert reply.status_code == 200 and reply.json()["state"] in ("running", "finished")
     info = wait_for(client, session_id, "finished")
     assert info["steps"] == 5
+    assert info["finish_reason"] == "step limit"
     stats = info["stats"]
     assert stats["steps"] == 5
+    assert stats["finish_reason"] == "step limit"
     assert stats["scans_per_s"] > 0
     assert 0 < stats["effective_sample_size"] <= 10
     assert 0.0 <= stats["right_angle_confidence"] <= 1.0  # the arena's walls are square
@@ -88,11 +91,28 @@ def test_pause_step_stop_reset(client: TestClient) -> None:
     assert control(client, session_id, "start").json()["state"] == "running"
     assert control(client, session_id, "pause").json()["state"] == "paused"
     assert control(client, session_id, "speed", speed=0).json()["settings"]["speed"] == 0
-    assert control(client, session_id, "stop").json()["state"] == "finished"
+    info = control(client, session_id, "stop").json()
+    assert (info["state"], info["finish_reason"]) == ("finished", "stopped")
+    assert info["stats"]["finish_reason"] == "stopped"
     reply = control(client, session_id, "start")
     assert reply.status_code == 409 and "reset" in reply.json()["detail"]
     info = control(client, session_id, "reset").json()
-    assert (info["state"], info["steps"]) == ("created", 0)
+    assert (info["state"], info["steps"], info["finish_reason"]) == ("created", 0, None)
+    assert info["stats"]["finish_reason"] is None
+
+
+def test_a_simulated_session_explores_by_default_and_finishes_by_itself(
+    client: TestClient, tmp_path: Path
+) -> None:
+    session_id = create(client, max_steps=300)
+    assert client.get(f"/api/sessions/{session_id}").json()["settings"]["policy"] == "explore"
+    control(client, session_id, "start")
+    info = wait_for(client, session_id, "finished")
+    assert info["finish_reason"] == "explored" and info["error"] is None
+    assert info["stats"]["finish_reason"] == "explored"
+    assert 0 < info["steps"] < 300  # no reachable frontier left, long before the limit
+    stats_file = tmp_path / "data" / "sessions" / session_id / "map" / "stats.json"
+    assert json.loads(stats_file.read_text())["finish_reason"] == "explored"
 
 
 def test_teleop_through_rest(client: TestClient) -> None:
@@ -180,7 +200,9 @@ def test_downloads_parse(client: TestClient) -> None:
 
     lines = files["trajectory.csv"].decode().splitlines()
     assert lines[0] == "t,x,y,theta" and len(lines) == 9
-    assert [float(v) for v in lines[1].split(",")][1:] == [0.0, 0.0, 0.0]
+    # A simulated session maps in the world frame: the trajectory starts at the start pose.
+    start = client.get("/api/worlds/arena").json()["start"]
+    assert [float(v) for v in lines[1].split(",")][1:] == pytest.approx(start, abs=1e-6)
 
     grid = np.load(io.BytesIO(files["map.npy"]), allow_pickle=False)
     assert grid.shape == (rows, cols)

@@ -1,4 +1,5 @@
 import asyncio
+import json
 import logging
 import math
 from pathlib import Path
@@ -11,6 +12,7 @@ from backend.logs.open_log import open_log
 from backend.service import snapshots
 from backend.service.config import ServiceSettings
 from backend.service.errors import ControlError
+from backend.service.live_view import Cursor
 from backend.service.session import Session
 from backend.service.session_manager import SessionManager
 from backend.service.session_run import SessionConfig
@@ -59,10 +61,15 @@ def test_the_step_limit_finishes_the_session(manager: SessionManager) -> None:
         session.step_blocking()
     assert session.state == "finished"
     assert session.steps == 3
+    assert session.stats()["finish_reason"] == "step limit"
+    assert session.record().finish_reason == "step limit"
+    stored = manager.storage.get_session(session.id)
+    assert stored is not None and stored.finish_reason == "step limit"
 
 
 def test_controls_run_pause_step_stop_and_reset(manager: SessionManager) -> None:
-    session = arena(manager, max_steps=100_000)
+    # wall-follow: a run that goes on until stopped (exploring ends the arena in some 25 scans)
+    session = arena(manager, max_steps=100_000, policy="wall-follow")
 
     async def scenario() -> None:
         await session.start()
@@ -79,11 +86,16 @@ def test_controls_run_pause_step_stop_and_reset(manager: SessionManager) -> None
         with pytest.raises(ControlError):
             await session.pause()
         await session.stop()
-        assert session.state == "finished"
+        assert (session.state, session.stats()["finish_reason"]) == ("finished", "stopped")
+        stopped = manager.storage.get_session(session.id)
+        assert stopped is not None and stopped.finish_reason == "stopped"
         with pytest.raises(ControlError):
             await session.start()
         await session.reset()
         assert (session.state, session.steps) == ("created", 0)
+        assert session.record().finish_reason is None and session.stats()["finish_reason"] is None
+        reset = manager.storage.get_session(session.id)
+        assert reset is not None and reset.finish_reason is None
         await session.start()
         while session.steps < 2:
             await asyncio.sleep(0.01)
@@ -116,6 +128,25 @@ def test_a_run_ends_by_itself_and_writes_its_final_snapshot(manager: SessionMana
     assert record.snapshot_at is not None
     rows = (manager.storage.session_map_dir(session.id) / "trajectory.csv").read_text().splitlines()
     assert rows[0] == "t,x,y,theta" and len(rows) == 5
+
+
+def test_exploring_the_arena_finishes_by_itself_when_it_is_explored(
+    manager: SessionManager,
+) -> None:
+    session = arena(manager, max_steps=300)
+    assert session.config.policy == "explore"  # the default for simulated sessions
+
+    asyncio.run(_run_until_it_ends(session))
+    assert (session.state, session.error) == ("finished", None)
+    assert 0 < session.steps < 300  # no reachable frontier left, long before the limit
+    assert session.stats()["finish_reason"] == "explored"
+    stored = manager.storage.get_session(session.id)
+    assert stored is not None and (stored.state, stored.finish_reason) == ("finished", "explored")
+    saved = json.loads((manager.storage.session_map_dir(session.id) / "stats.json").read_text())
+    assert saved["finish_reason"] == "explored"
+    frame_status = session.view.changes_since(Cursor())
+    assert frame_status is not None and frame_status.state == "finished"
+    assert frame_status.stats["finish_reason"] == "explored"
 
 
 def test_speed_paces_by_robot_time(manager: SessionManager) -> None:
@@ -188,9 +219,9 @@ def test_the_session_log_replays_to_the_same_map(manager: SessionManager) -> Non
     assert replay.config.policy is None
     for _ in range(12):
         replay.step_blocking()
-    assert replay.state == "finished"  # the log ran out
+    assert (replay.state, replay.stats()["finish_reason"]) == ("finished", "log ended")
     assert replay.steps == 10
-    assert "no more steps" in (replay.error or "")
+    assert replay.error is None  # the normal end of a replay
     np.testing.assert_array_equal(
         replay.engine.best_map().classes(), live.engine.best_map().classes()
     )

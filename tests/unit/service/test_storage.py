@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from backend.service.session_state import FinishReason, SessionState
 from backend.service.storage import (
     DB_NAME,
     SCHEMA_VERSION,
@@ -97,3 +98,52 @@ def test_paths_accept_only_generated_ids(tmp_path: Path) -> None:
             storage.session_dir(bad)
         with pytest.raises(ValueError):
             storage.world_image_path(bad)
+
+
+def test_the_finish_reason_goes_with_the_state(tmp_path: Path) -> None:
+    storage = Storage(tmp_path)
+    session_id = new_id()
+    storage.add_session(_session(session_id))
+    storage.update_session(
+        session_id, state=SessionState.FINISHED, finish_reason=FinishReason.EXPLORED
+    )
+    record = storage.get_session(session_id)
+    assert record is not None and (record.state, record.finish_reason) == ("finished", "explored")
+    storage.update_session(session_id, steps=3)  # no state given: the reason stays
+    record = storage.get_session(session_id)
+    assert record is not None and record.finish_reason == "explored"
+    storage.update_session(session_id, state=SessionState.CREATED)  # a reset clears it
+    record = storage.get_session(session_id)
+    assert record is not None and record.finish_reason is None
+
+
+def test_a_version_1_database_is_migrated_and_keeps_its_sessions(tmp_path: Path) -> None:
+    session_id = new_id()
+    db = sqlite3.connect(tmp_path / DB_NAME)
+    db.executescript(
+        """
+        CREATE TABLE worlds (id TEXT PRIMARY KEY, name TEXT NOT NULL, source TEXT NOT NULL,
+            resolution_m REAL NOT NULL, start_json TEXT NOT NULL, created REAL NOT NULL);
+        CREATE TABLE logs (id TEXT PRIMARY KEY, name TEXT NOT NULL,
+            size_bytes INTEGER NOT NULL, created REAL NOT NULL);
+        CREATE TABLE sessions (id TEXT PRIMARY KEY, world_id TEXT, log_id TEXT,
+            settings_json TEXT NOT NULL, state TEXT NOT NULL, steps INTEGER NOT NULL DEFAULT 0,
+            stats_json TEXT NOT NULL DEFAULT '{}', error TEXT, snapshot_at REAL,
+            created REAL NOT NULL, updated REAL NOT NULL);
+        PRAGMA user_version = 1;
+        """
+    )
+    db.execute(
+        "INSERT INTO sessions VALUES (?, 'arena', NULL, '{}', 'finished', 40, '{}', NULL, 5.0, 1.0, 2.0)",
+        (session_id,),
+    )
+    db.commit()
+    db.close()
+
+    storage = Storage(tmp_path)
+    record = storage.get_session(session_id)
+    assert record is not None and (record.state, record.steps) == ("finished", 40)
+    assert record.finish_reason is None  # finished before reasons were kept
+    storage.close()
+    db = sqlite3.connect(tmp_path / DB_NAME)
+    assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 2

@@ -82,7 +82,7 @@ def test_snapshot_then_updates_rebuild_the_engine_map(client: TestClient) -> Non
         assert first.meta["protocol"] == 1 and first.meta["session"] == session_id
         world = first.meta["world"]
         assert world["image_url"] == "/api/worlds/arena/image"
-        assert world["map_to_world"] == pytest.approx([0.63, 0.48, 0.0])
+        assert world["map_to_world"] == [0.0, 0.0, 0.0]  # the map is in the world frame
         view = Rebuilt()
         view.take(first)
         ws.send_json({"type": "control", "action": "start"})
@@ -154,10 +154,12 @@ def test_a_late_viewer_gets_everything_in_its_snapshot(client: TestClient) -> No
     assert snapshot.type == "snapshot" and snapshot.meta["state"] == "finished"
     assert len(snapshot.sections["trajectory"]) == 6
     assert len(snapshot.sections["tile_xy"]) >= len(engine_tiles(client, session_id))
-    # The true path comes whole too, row for row with the estimate, starting at the map origin.
+    # The true path comes whole too, row for row with the estimate, starting at the start
+    # pose: the map is in the world frame.
     truth = snapshot.sections["truth_trajectory"]
     assert truth.shape == (6, 2) and np.isfinite(truth).all()
-    np.testing.assert_allclose(truth[0], [0.0, 0.0], atol=1e-9)
+    start = client.get("/api/worlds/arena").json()["start"]
+    np.testing.assert_allclose(truth[0], start[:2], atol=1e-6)
     np.testing.assert_allclose(truth[-1], snapshot.meta["truth"][:2])
 
 
@@ -221,7 +223,9 @@ def test_a_slow_viewer_gets_one_coalesced_frame_not_a_queue(tmp_path: Path) -> N
     storage = Storage(tmp_path / "data")
     settings = ServiceSettings(max_frames_per_s=1000)
     manager = SessionManager(storage, WorldCatalogue(storage), settings)
-    session = manager.create(SessionConfig(world_id="arena", particles=10, max_steps=100_000))
+    # wall-follow: a run that goes on (exploring finishes the arena in some 25 scans)
+    config = SessionConfig(world_id="arena", particles=10, max_steps=100_000, policy="wall-follow")
+    session = manager.create(config)
 
     async def scenario() -> StuckSocket:
         socket = StuckSocket()
@@ -266,3 +270,15 @@ def test_a_replay_of_a_simulator_run_shows_its_world_under_the_map(client: TestC
     assert world is not None and world["id"] == "labyrinth"
     assert world["image_url"] == "/api/worlds/labyrinth/image"
     assert client.get(world["image_url"]).status_code == 200
+
+
+def test_the_frames_say_why_the_session_finished(client: TestClient) -> None:
+    session_id = create(client, max_steps=4)
+    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+        view = Rebuilt()
+        first = receive(ws)
+        assert first.meta["stats"].get("finish_reason") is None
+        view.take(first)
+        ws.send_json({"type": "control", "action": "start"})
+        last = view.until_state(ws, "finished")
+    assert last.meta["stats"]["finish_reason"] == "step limit"

@@ -10,8 +10,9 @@ import pytest
 
 from backend.slam.engine import SlamEngine
 from backend.slam.geometry import SensorGeometry
+from backend.slam.loop_closure import LoopClosureSettings
 from backend.slam.observation import Observation
-from backend.slam.pose import Pose
+from backend.slam.pose import Pose, compose
 from backend.slam.settings import SlamSettings
 
 
@@ -234,3 +235,79 @@ def test_a_travel_threshold_alone_skips_small_turns_too(ir_sensor: SensorGeometr
     turns.update(Observation(0.0, Pose(0.0, 0.0, 0.0), scan))
     assert not turns.update(Observation(1.0, Pose(0.5, 0.0, 0.1), scan)).processed
     assert turns.update(Observation(2.0, Pose(0.5, 0.0, -0.25), scan)).processed
+
+
+# The room laid into a world frame: the robot's first pose (the room's origin) is START there.
+START = Pose(1.3, -0.7, 0.9)
+
+
+def on_room_walls(room: object, world_points: np.ndarray, within_m: float = 0.03) -> np.ndarray:
+    """Whether world points placed back into the room (relative to START) lie near its walls."""
+    c, s = math.cos(START.theta), math.sin(START.theta)
+    dx, dy = world_points[:, 0] - START.x, world_points[:, 1] - START.y
+    x, y = c * dx + s * dy, -s * dx + c * dy
+    near = np.zeros(len(x), dtype=bool)
+    for ox in (-within_m, 0.0, within_m):
+        for oy in (-within_m, 0.0, within_m):
+            near |= room.is_wall(x + ox, y + oy)  # type: ignore[attr-defined]
+    return near
+
+
+def test_a_start_pose_puts_the_map_in_the_world_frame(
+    room_run: list[Observation], ir_sensor: SensorGeometry, room: object
+) -> None:
+    """The first odometry pose lands at start_pose, whatever the odometry says, and every pose,
+    map cell and trajectory row is then in that frame: walls where the world has them."""
+    engine = SlamEngine(ir_sensor, SlamSettings(particles=30, seed=0), start_pose=START)
+    first = engine.update(room_run[0])
+    assert engine.start_pose == START
+    for pose in (first.best_pose, first.odometry, first.mean_pose):
+        np.testing.assert_allclose(np.array(pose), np.array(START), atol=1e-12)
+    np.testing.assert_array_equal(first.particles[:, :3], np.tile(np.array(START), (30, 1)))
+    errors = []
+    for o in room_run[1:]:
+        estimate = engine.update(o)
+        assert o.truth is not None
+        truth = compose(START, o.truth)
+        errors.append(math.hypot(estimate.best_pose.x - truth.x, estimate.best_pose.y - truth.y))
+    assert rms(np.array(errors)) < 0.035  # as well as from the origin
+    for grid in (engine.best_map(rebuild=False), engine.best_map()):
+        occupied = grid.occupied_points_m()
+        assert len(occupied) > 300 and on_room_walls(room, occupied).mean() > 0.95
+        rows, cols = grid.shape
+        assert grid.origin_xy_m[0] <= START.x < grid.origin_xy_m[0] + cols * grid.resolution_m
+        assert grid.origin_xy_m[1] <= START.y < grid.origin_xy_m[1] + rows * grid.resolution_m
+    np.testing.assert_allclose(engine.best_trajectory()[0, 1:], np.array(START), atol=1e-12)
+    # The live tiles too: the one under the start pose is known free space.
+    size_m = 32 * 0.01
+    tx, ty = math.floor(START.x / size_m), math.floor(START.y / size_m)
+    tile = next(t for t in engine.full_map_tiles() if (t.tx, t.ty) == (tx, ty))
+    col = int((START.x - tx * size_m) / 0.01)
+    row = 31 - int((START.y - ty * size_m) / 0.01)
+    assert tile.cells[row, col] < 127  # rows-down: round(254 p(occupied)), 255 unknown
+
+
+def test_loop_closure_keeps_the_start_pose(
+    room_run: list[Observation], ir_sensor: SensorGeometry, room: object
+) -> None:
+    """The pose graph holds the first pose where the map frame put it."""
+    settings = SlamSettings(particles=20, seed=1, loop_closure=LoopClosureSettings())
+    engine = SlamEngine(ir_sensor, settings, start_pose=START)
+    for o in room_run:
+        engine.update(o)
+    path = engine.final_path()
+    np.testing.assert_allclose(path[0], np.array(START), atol=1e-12)
+    occupied = engine.best_map().occupied_points_m()
+    assert on_room_walls(room, occupied).mean() > 0.95
+
+
+def test_the_default_start_pose_is_the_origin(
+    room_run: list[Observation], ir_sensor: SensorGeometry
+) -> None:
+    """Starting at (0, 0, 0) explicitly changes nothing, bit for bit."""
+    implicit = SlamEngine(ir_sensor, SlamSettings(particles=10, seed=4))
+    explicit = SlamEngine(ir_sensor, SlamSettings(particles=10, seed=4), Pose(0.0, 0.0, 0.0))
+    for o in room_run[:40]:
+        a, b = implicit.update(o), explicit.update(o)
+        np.testing.assert_array_equal(a.particles, b.particles)
+    np.testing.assert_array_equal(implicit.best_map().log_odds, explicit.best_map().log_odds)
