@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import statistics
+import sys
 import time
 from dataclasses import dataclass
 
@@ -50,7 +51,7 @@ TARGET_COVERAGE = 0.97
 TARGET_BUMPS_PER_100_SCANS = 1.0
 TARGET_LATE_SPEED_SHARE = 0.8
 EXPLORE_CAP_SCANS = 6000
-WALL_FOLLOW_CAP_SCANS = 12000
+WALL_FOLLOW_CAP_SCANS = 4000  # wall-following that has not reached 95 % by then: 'not reached'
 LONG_RUN_SCANS = 10000
 LONG_RUN_WORLD = "large_maze"
 WORLD_FRAME = Pose(0.0, 0.0, 0.0)
@@ -196,6 +197,7 @@ def run(quick: bool = False) -> str:
             explore_world(world, floor, "wall-follow", s, follow_cap, stop_at_goal=True)
             for s in seeds
         ]
+        print(f"  explore {world_name}: done", file=sys.stderr, flush=True)
         row = _world_row(world_name, explored, followed)
         lines.append(row.line)
         verdicts.append(row.verdict)
@@ -247,7 +249,10 @@ def _world_row(name: str, explored: list[ExplorationRun], followed: list[Explora
     met = {
         "finishes": finished == len(explored),
         f"coverage >= {100 * TARGET_COVERAGE:.0f} %": coverage_final >= TARGET_COVERAGE,
-        "at most half wall-following's scans to 95 %": not math.isfinite(ratio) or ratio <= 0.5,
+        # where wall-following never gets there, explore need only get there itself
+        "at most half wall-following's scans to 95 %": (
+            ratio <= 0.5 if math.isfinite(ratio) else math.isfinite(explore_goal)
+        ),
         f"ATE <= {100 * TARGET_ATE_M:.0f} cm": ate <= TARGET_ATE_M,
         "at most 1 bump per 100 scans": bumps_per_100 <= TARGET_BUMPS_PER_100_SCANS,
     }

@@ -5,10 +5,13 @@ run one planning wavefront from the robot (``path_planning``), find the
 frontiers (``frontiers``), and score each reachable one as explore_lite does,
 ``potential_scale * path cost - gain_scale * frontier length``. The robot
 turns to face the first straight segment of the path to the best one and
-drives at most ``max_step_m`` along it, so that it scans and replans often
-while the map fills in. A goal is blacklisted when it neither gets closer nor
-lets the map grow for a few steps, when moves towards it stop short (bumps),
-or when its frontier survives scans from the goal itself. A robot that stands
+drives at most ``max_step_m`` along it (``path_following``, which go-to
+shares), so that it scans and replans often while the map fills in. A goal
+is blacklisted when it neither gets closer nor lets the map grow for a few
+steps, when moves towards it stop short (bumps), or when its frontier
+survives scans from the goal itself; when no other goal is left and the map
+has grown since, the blacklist is cleared and they are tried again. A forward
+move that stopped short is followed by a short reverse, and a robot that stands
 too close to a wall first backs off to free space. When no frontier the robot
 can reach is left, exploration is done.
 
@@ -27,11 +30,12 @@ import numpy as np
 from backend.explore.actions import Action, Move, Rotate
 from backend.explore.frontiers import Frontier, find_frontiers
 from backend.explore.grid_view import FREE, exploration_view, well_seen
+from backend.explore.path_following import StepLimits, escape_step, step_along
 from backend.explore.path_planning import GridPlanner, Path, Wavefront
 from backend.explore.slam_view import SlamView
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.observation import Observation
-from backend.slam.pose import Pose, wrap_angle
+from backend.slam.pose import Pose
 
 
 @dataclass(frozen=True)
@@ -42,6 +46,9 @@ class ExplorerSettings:
     # Extra clearance the planner keeps beyond the radius (on top of its 1.4 cm bound for
     # points within a map cell); 2 cm closed the 28 cm gaps of the hexagon world at times.
     margin_m: float = 0.01
+    # Straight moves keep this much more: the pose is off by a few centimetres at times, and
+    # a long move drifts from its line; the centre line of a corridor has no such slack.
+    shortcut_margin_m: float = 0.01
     view_cell_m: float = 0.04  # planning and frontier cells (the SLAM map is coarsened to these)
     # Share of a view cell's map cells that must be seen free before it stops being a frontier.
     complete_share: float = 0.7
@@ -68,8 +75,16 @@ class ExplorerSettings:
     blacklist_radius_m: float = 0.12  # frontiers with a goal this close to a blacklisted one
     escape_within_m: float = 0.3  # how far to look for free space when the robot is too close
     backoff_m: float = 0.03  # the reverse move when no free space is that close
+    bump_backoff_m: float = 0.03  # the reverse move after a forward move stopped short
+    # When no goal is left, the blacklist is cleared once the well-seen area grew by this
+    # much since it was last cleared.
+    retry_gain_m2: float = 0.05
     max_escapes: int = 8  # escapes in a row that find no way out before giving up
     unknown_cost: float | None = None  # None: plan over seen free space only
+
+    @property
+    def step_limits(self) -> StepLimits:
+        return StepLimits(self.max_step_m, self.min_step_m, self.turn_tolerance_rad)
 
 
 @dataclass
@@ -109,6 +124,8 @@ class FrontierExplorer:
         self._last_move_m = 0.0
         self._escapes = 0
         self._seen_m2 = 0.0
+        self._stopped = False
+        self._retried_at_m2 = 0.0  # the well-seen area when the blacklist was last cleared
 
     def next_actions(self, best_pose: Pose, grid: OccupancyGrid) -> list[Action] | None:
         """The moves to make before the next scan; None when no reachable frontier is left."""
@@ -116,13 +133,23 @@ class FrontierExplorer:
             return None
         started = time.perf_counter()
         s = self.settings
+        self._stopped = False
         self._note_stopped_move(best_pose)
+        if self._stopped and s.bump_backoff_m > 0.0:
+            # A forward move stopped short ran into a wall the map puts further away (the
+            # pose is off by a few centimetres): back away from it before planning again,
+            # or the next step, planned from the same pose, runs into it once more.
+            self.report = StepReport()
+            self._last_pose = best_pose
+            self._last_move_m = -s.bump_backoff_m
+            return [Move(-s.bump_backoff_m)]
         view = exploration_view(grid, cell_m=s.view_cell_m)
         planner = GridPlanner(
             view,
             robot_radius_m=s.robot_radius_m,
             margin_m=s.margin_m,
             unknown_cost=s.unknown_cost,
+            shortcut_margin_m=s.shortcut_margin_m,
         )
         self.report = StepReport(view_shape=view.shape)
         wave = planner.wavefront((best_pose.x, best_pose.y))
@@ -158,6 +185,17 @@ class FrontierExplorer:
         s = self.settings
         while True:
             choice = self._choose(wave, frontiers)
+            if (
+                choice is None
+                and self.blacklist
+                and self._seen_m2 >= self._retried_at_m2 + s.retry_gain_m2
+            ):
+                # Goals given up on may be within reach now that the map has grown (a pose
+                # that was off by a few centimetres at the time, a wall seen shorter since):
+                # try them all once more before finishing.
+                self.blacklist.clear()
+                self._retried_at_m2 = self._seen_m2
+                continue
             if choice is None:
                 return None
             goal, cost = choice
@@ -228,6 +266,7 @@ class FrontierExplorer:
         moved_m = math.hypot(pose.x - self._last_pose.x, pose.y - self._last_pose.y)
         if moved_m < self.settings.short_move_share * abs(self._last_move_m):
             self._tracker.short_moves += 1
+            self._stopped = self._last_move_m > 0.0
 
     def _give_up(self, goal: tuple[float, float]) -> None:
         self.blacklist.append(goal)
@@ -240,46 +279,19 @@ class FrontierExplorer:
     # ------------------------------------------------------------------ moving
 
     def _step_along(self, pose: Pose, path: Path) -> list[Action]:
-        """Face the first corner of the path that is worth a move, and drive towards it."""
-        s = self.settings
-        target = path.waypoints_m[-1]
-        for waypoint in path.waypoints_m[1:]:
-            if math.hypot(waypoint[0] - pose.x, waypoint[1] - pose.y) >= s.min_step_m:
-                target = waypoint
-                break
-        return self._drive_to(pose, (float(target[0]), float(target[1])), reverse_ok=False)
+        return step_along(pose, path, self.settings.step_limits)
 
     def _escape(self, planner: GridPlanner, pose: Pose) -> list[Action] | None:
-        """The robot stands where the planner may not (too close to a wall, or on a cell it
-        has not seen free): back off to the nearest free cell, in reverse if it lies behind."""
+        """The robot stands where the planner may not: back off (see ``escape_step``), and
+        give up after ``max_escapes`` in a row."""
         s = self.settings
         self.report.escaping = True
         self._escapes += 1
         if self._escapes > s.max_escapes:
             return None
-        target = planner.nearest_traversable_m((pose.x, pose.y), s.escape_within_m)
-        if target is None:  # nothing free close by: reverse a little and look again
-            return [Move(-s.backoff_m)]
-        return self._drive_to(pose, target, reverse_ok=True)
-
-    def _drive_to(
-        self, pose: Pose, target_m: tuple[float, float], *, reverse_ok: bool
-    ) -> list[Action]:
-        s = self.settings
-        dx, dy = target_m[0] - pose.x, target_m[1] - pose.y
-        distance_m = math.hypot(dx, dy)
-        bearing = wrap_angle(math.atan2(dy, dx) - pose.theta)
-        direction = 1.0
-        if reverse_ok and abs(bearing) > math.pi / 2:
-            bearing = wrap_angle(bearing + math.pi)
-            direction = -1.0
-        actions: list[Action] = []
-        if abs(bearing) > s.turn_tolerance_rad:
-            actions.append(Rotate(bearing))
-        step_m = min(s.max_step_m, distance_m)
-        if step_m >= s.min_step_m:
-            actions.append(Move(direction * step_m))
-        return actions
+        return escape_step(
+            planner, pose, s.step_limits, within_m=s.escape_within_m, backoff_m=s.backoff_m
+        )
 
 
 class FrontierPolicy:

@@ -17,6 +17,7 @@ grid on which frontiers mean "not yet seen densely enough".
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -45,6 +46,12 @@ class CellGrid:
     # Per cell, a lower bound on the distance from any of its points to a wall, measured on
     # the finer map it was made from; None: planners measure it on these cells.
     wall_distance_m: np.ndarray | None = None
+    # The same bound for the centre point of each cell, and per map cell (``fine_resolution_m``,
+    # same lower-left corner) for every point of it: a planner may let the robot's centre
+    # stand on a cell whose centre is clear and check its straight moves on the map cells.
+    centre_wall_distance_m: np.ndarray | None = None
+    fine_wall_distance_m: np.ndarray | None = None
+    fine_resolution_m: float | None = None
 
     @classmethod
     def of(cls, grid: OccupancyGrid) -> CellGrid:
@@ -127,22 +134,32 @@ def exploration_view(
         classes[small_enclosed_holes(classes == UNKNOWN, max_hole_cells)] = FREE
     # Walls at the fine scale: the hits inside wall blocks, and closed gaps as whole blocks.
     fine_walls = (hits_blocks & wall[:, None, :, None]) | closed[:, None, :, None]
-    wall_distance_m = _block_min_wall_distance_m(fine_walls, grid.resolution_m)
+    fine_distance_m = _fine_wall_distance_m(fine_walls, grid.resolution_m)
+    by_block = fine_distance_m.reshape(coarse_rows, factor, coarse_cols, factor)
+    # The centre of a block is a point of each of its middle cells (the one in the middle for
+    # an odd factor, the four around its centre for an even one): every one's bound holds.
+    middle = slice((factor - 1) // 2, factor // 2 + 1)
     return CellGrid(
-        classes, grid.origin_xy_m, grid.resolution_m * factor, free_share, wall_distance_m
+        classes,
+        grid.origin_xy_m,
+        grid.resolution_m * factor,
+        free_share,
+        wall_distance_m=by_block.min(axis=(1, 3)),
+        centre_wall_distance_m=by_block[:, middle, :, middle].max(axis=(1, 3)),
+        fine_wall_distance_m=fine_distance_m,
+        fine_resolution_m=grid.resolution_m,
     )
 
 
-def _block_min_wall_distance_m(fine_walls: np.ndarray, resolution_m: float) -> np.ndarray:
-    """Per block of ``fine_walls`` (rows, f, cols, f), a lower bound on the distance from any
-    point of the block to any point of a fine wall cell: centre distances less a diagonal."""
+def _fine_wall_distance_m(fine_walls: np.ndarray, resolution_m: float) -> np.ndarray:
+    """Per fine cell of ``fine_walls`` (rows, f, cols, f), a lower bound on the distance from
+    any point of it to any point of a wall cell: centre distances less a diagonal."""
     rows, f, cols, _ = fine_walls.shape
     walls = np.broadcast_to(fine_walls, (rows, f, cols, f)).reshape(rows * f, cols * f)
     if not walls.any():
-        return np.full((rows, cols), np.inf)
+        return np.full(walls.shape, np.inf)
     distance_m = ndimage.distance_transform_edt(~walls) * resolution_m
-    distance_m = np.maximum(distance_m - math.sqrt(2.0) * resolution_m, 0.0)
-    return distance_m.reshape(rows, f, cols, f).min(axis=(1, 3))
+    return np.maximum(distance_m - math.sqrt(2.0) * resolution_m, 0.0)
 
 
 def well_seen(
@@ -163,9 +180,7 @@ def well_seen(
         sparse &= view.wall_distance_m >= min_wall_distance_m
     classes = view.classes.copy()
     classes[sparse] = UNKNOWN
-    return CellGrid(
-        classes, view.origin_xy_m, view.resolution_m, view.free_share, view.wall_distance_m
-    )
+    return dataclasses.replace(view, classes=classes)
 
 
 def small_enclosed_holes(unknown: np.ndarray, max_cells: int) -> np.ndarray:

@@ -64,13 +64,27 @@ class GridPlanner:
         wall_cost: float = 3.0,
         wall_cost_range_m: float = 0.15,
         unknown_cost: float | None = None,
+        shortcut_margin_m: float = 0.0,
     ) -> None:
         """``wall_cost``: extra cost factor right at the inflated wall, falling linearly to 0
         at ``wall_cost_range_m`` further out; ``unknown_cost``: None blocks unknown cells, a
-        factor (>= 1) lets paths cross them at that multiple of the cost."""
+        factor (>= 1) lets paths cross them at that multiple of the cost;
+        ``shortcut_margin_m``: extra clearance a straight segment measured on the map cells
+        keeps (a long move strays further from its line than a step between two cells)."""
         self.grid = grid
         self.inflation_m = robot_radius_m + margin_m
-        self.clearance_m = wall_clearance_m(grid)
+        self.shortcut_clearance_m = self.inflation_m + shortcut_margin_m
+        # Where the view measured walls on the finer map, the robot's centre may stand on a
+        # cell whose centre point is clear (a whole-cell bound loses up to a cell's diagonal,
+        # which closes corridors the robot fits through); straight segments are then checked
+        # on the map cells too, so a path still keeps a disc of the inflation radius clear
+        # (between two neighbouring centres, within a fifth of a cell of it).
+        self.centre_clearance = grid.centre_wall_distance_m is not None
+        self.clearance_m = (
+            grid.centre_wall_distance_m
+            if grid.centre_wall_distance_m is not None
+            else wall_clearance_m(grid)
+        )
         self.traversable = (self.clearance_m >= self.inflation_m) & (grid.classes != OCCUPIED)
         unknown = grid.classes == UNKNOWN
         if unknown_cost is None:
@@ -153,26 +167,43 @@ class GridPlanner:
     def segment_is_clear(self, a_m: np.ndarray, b_m: np.ndarray) -> bool:
         """Whether every cell a straight segment passes through is traversable."""
         rows, cols = self._segment_cells(a_m, b_m)
-        inside = (
-            (rows >= 0) & (rows < self.grid.shape[0]) & (cols >= 0) & (cols < self.grid.shape[1])
-        )
-        return bool(inside.all() and self.traversable[rows, cols].all())
+        if not (_inside(rows, cols, self.grid.shape) and self.traversable[rows, cols].all()):
+            return False
+        fine = self.grid.fine_wall_distance_m
+        if fine is None or self.grid.fine_resolution_m is None:
+            return True
+        rows, cols = self._segment_cells(a_m, b_m, self.grid.fine_resolution_m, fine.shape[0])
+        if not _inside(rows, cols, fine.shape):
+            return False
+        return bool((fine[rows, cols] >= self.shortcut_clearance_m).all())
 
-    def _segment_cells(self, a_m: np.ndarray, b_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _segment_cells(
+        self,
+        a_m: np.ndarray,
+        b_m: np.ndarray,
+        resolution_m: float | None = None,
+        grid_rows: int | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Cells under samples along a segment, a quarter of a cell apart (a corner clipped by
-        less than that is within the margin of a traversable cell)."""
-        res = self.grid.resolution_m
+        less than that is within the margin of a traversable cell); by default the grid's
+        cells, else those of ``grid_rows`` rows of ``resolution_m`` with the same origin."""
+        res = self.grid.resolution_m if resolution_m is None else resolution_m
+        n_rows = self.grid.shape[0] if grid_rows is None else grid_rows
         length_cells = float(np.hypot(*(b_m - a_m))) / res
         t = np.linspace(0.0, 1.0, max(2, math.ceil(length_cells * _SIMPLIFY_SAMPLES_PER_CELL) + 1))
         points = a_m[None, :] + t[:, None] * (b_m - a_m)[None, :]
         cols = np.floor((points[:, 0] - self.grid.origin_xy_m[0]) / res).astype(np.int64)
         rows_up = np.floor((points[:, 1] - self.grid.origin_xy_m[1]) / res).astype(np.int64)
-        return self.grid.shape[0] - 1 - rows_up, cols
+        return n_rows - 1 - rows_up, cols
 
     def segment_cost(self, a_m: np.ndarray, b_m: np.ndarray) -> float:
         """Length times the mean cost factor of the cells under the segment."""
         rows, cols = self._segment_cells(a_m, b_m)
         return float(np.hypot(*(b_m - a_m))) * float(self.cell_cost[rows, cols].mean())
+
+
+def _inside(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, ...]) -> bool:
+    return bool(((rows >= 0) & (rows < shape[0]) & (cols >= 0) & (cols < shape[1])).all())
 
 
 class Wavefront:
@@ -214,8 +245,14 @@ class Wavefront:
             nodes.append(previous)
         cells = planner._cells[np.array(nodes[::-1])]
         points = planner.grid.centres_m(cells[:, 0], cells[:, 1])
-        points[0] = self.start_m
         costs = self.cost[cells[:, 0], cells[:, 1]]
+        if planner.centre_clearance:
+            # Only the centre of the start cell is known to be clear: the path goes through
+            # it unless a straight move from the start itself is clear.
+            points = np.vstack([np.asarray(self.start_m)[None, :], points])
+            costs = np.concatenate([costs[:1], costs])
+        else:
+            points[0] = self.start_m
         waypoints = simplify(planner, points, costs)
         length_m = (
             float(np.hypot(*np.diff(waypoints, axis=0).T).sum()) if len(waypoints) > 1 else 0.0

@@ -179,6 +179,8 @@ def encode_changes(changes: Changes, session_id: str, world: dict[str, Any] | No
     for index, tile in enumerate(changes.tiles):
         cells[index] = tile.cells
     sections["tile_cells"] = cells
+    if changes.goal_path is not None:  # a go-to goal is being driven to
+        sections["goal_path"] = changes.goal_path.reshape(-1, 2)
     return encode_frame("snapshot" if changes.full else "update", meta, sections)
 
 
@@ -203,7 +205,10 @@ def parse_client_message(text: str) -> dict[str, Any]:
     kind = message.get("type")
     if kind == "control":
         if not isinstance(message.get("action"), str):
-            raise ValueError('a control message needs "action": start, pause, step, stop or reset')
+            raise ValueError(
+                'a control message needs "action": start, pause, step, stop, reset, speed, '
+                "go_to or cancel_goal"
+            )
     elif kind == "teleop":
         if not isinstance(message.get("command"), str):
             raise ValueError('a teleop message needs "command": forward, back, left, right or stop')

@@ -67,6 +67,7 @@ class Changes:
     tile_size: int
     resolution_m: float
     cursor: Cursor = field(default_factory=Cursor)
+    goal_path: np.ndarray | None = None  # float64 (K, 2) the planned path to the goal, if one
 
 
 class LiveView:
@@ -89,6 +90,7 @@ class LiveView:
         self._truth_trajectory: list[tuple[float, float]] = []  # NaN where the truth is unknown
         self._odometry_trajectory: list[tuple[float, float]] = []
         self._latest: Latest | None = None
+        self._goal_path: np.ndarray | None = None
         self._state = "created"
         self._stats: dict[str, Any] = {}
 
@@ -145,6 +147,16 @@ class LiveView:
             key = (tile.tx, tile.ty)
             self._tiles[key] = (self._version, tile)
             self._known_cells[key] = int(np.count_nonzero(tile.cells != UNKNOWN_CELL))
+
+    def set_goal_path(self, waypoints_m: np.ndarray | None) -> None:
+        """The path being driven to a go-to goal, from the robot on (map frame); None: none."""
+        with self._lock:
+            if waypoints_m is None and self._goal_path is None:
+                return
+            self._goal_path = (
+                None if waypoints_m is None else np.array(waypoints_m, dtype=np.float64)
+            )
+            self._seq += 1
 
     def set_status(self, state: str, stats: dict[str, Any]) -> None:
         with self._lock:
@@ -204,5 +216,6 @@ class LiveView:
                 tile_size=self.tile_size,
                 resolution_m=self.resolution_m,
                 cursor=Cursor(self._epoch, self._version, len(self._trajectory), self._seq),
+                goal_path=self._goal_path,
             )
         return changes

@@ -65,11 +65,15 @@ class SessionIn(BaseModel):
 
 
 class ControlIn(BaseModel):
-    action: Literal["start", "pause", "step", "stop", "reset", "speed", "teleop"]
+    action: Literal[
+        "start", "pause", "step", "stop", "reset", "speed", "teleop", "go_to", "cancel_goal"
+    ]
     speed: float | None = Field(None, description="for action 'speed': the real-time factor")
     command: str | None = Field(
         None, description="for action 'teleop': forward/back/left/right/stop"
     )
+    x: float | None = Field(None, description="for action 'go_to': the goal's x (m, map frame)")
+    y: float | None = Field(None, description="for action 'go_to': the goal's y (m, map frame)")
 
 
 class SessionOut(BaseModel):
@@ -85,8 +89,8 @@ class SessionOut(BaseModel):
     settings: dict[str, Any]
     stats: dict[str, Any] = Field(
         description="steps, scans_per_s, effective_sample_size, robot_time_s, known_area_m2, "
-        "finish_reason; in the simulator also position_error_m (estimate vs. truth), coverage, "
-        "bumps"
+        "finish_reason, goal (the last go-to goal: x, y, status, detail, remaining_m; or null); "
+        "in the simulator also position_error_m (estimate vs. truth), coverage, bumps"
     )
     error: str | None
     live: bool = Field(description="false for sessions restored from storage (download only)")
@@ -148,12 +152,15 @@ def get_session(sessions: Sessions, session_id: str) -> SessionOut:
 
 
 @router.post(
-    "/sessions/{session_id}/control", response_model=SessionOut, responses={409: {}, 429: {}}
+    "/sessions/{session_id}/control",
+    response_model=SessionOut,
+    responses={409: {}, 422: {}, 429: {}},
 )
 async def control_session(sessions: Sessions, session_id: str, body: ControlIn) -> SessionOut:
-    """start, pause, step (one scan and move), stop (finish, keep results), reset; speed; teleop."""
+    """start, pause, step (one scan and move), stop (finish, keep results), reset; speed;
+    teleop; go_to (drive to x, y of the map frame along a planned path), cancel_goal."""
     session = await sessions.control(
-        session_id, body.action, speed=body.speed, command=body.command
+        session_id, body.action, speed=body.speed, command=body.command, x=body.x, y=body.y
     )
     return SessionOut.of(session.record(), True)
 

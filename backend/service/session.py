@@ -5,8 +5,9 @@ The work of a step (the source, the engine, the log, the figures) is a
 one. The session decides when to step: the asynchronous controls (:meth:`start`,
 :meth:`pause`, :meth:`step`, :meth:`stop`, :meth:`reset`) run steps and snapshots
 in worker threads, so the event loop keeps serving requests and WebSocket viewers
-while several sessions compute. :meth:`step_blocking`, :meth:`reset_blocking` and
-:meth:`write_snapshot` are the synchronous core that tests call directly.
+while several sessions compute; :meth:`teleop` and :meth:`go_to` steer the robot.
+:meth:`step_blocking`, :meth:`reset_blocking` and :meth:`write_snapshot` are the
+synchronous core that tests call directly.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from backend.explore.go_to import GoTo, GoToSettings
 from backend.explore.teleop import TeleopPolicy, command_for_key
 from backend.links.base import LinkError
 from backend.service import snapshots
@@ -202,12 +204,14 @@ class Session:
             return saved_at
 
     def teleop(self, command: str) -> None:
-        """Queue a teleop command (forward/back/left/right or W/A/S/D); ``stop`` drops the queue."""
+        """Queue a teleop command (forward/back/left/right or W/A/S/D); ``stop`` drops the queue.
+        Either cancels a goal being driven to: the user has taken over."""
         policy = self.source.policy
         if not isinstance(policy, TeleopPolicy):
             raise ControlError(
                 409, "this session is not driven by teleop; create one with policy 'teleop'"
             )
+        self._cancel_goal("cancelled by a teleop command")
         if command.strip().lower() == "stop":
             with self._lock:
                 # TeleopPolicy has no clear(); its decide() ignores the observation, so
@@ -225,6 +229,52 @@ class Session:
             policy.push(name)
         if self._wake is not None:
             self._wake.set()
+
+    async def go_to(self, x_m: float, y_m: float) -> None:
+        """Drive to a point of the map frame, instead of any goal before it; the session's
+        policy goes on once the goal is reached, found unreachable or cancelled.
+
+        A goal that the map shows in a wall, in unseen space or out of reach is refused
+        (422) with the reason; before the first scan, the first scan's map decides. A
+        created, paused or disconnected session starts: a user who picks a goal wants the
+        robot to go there (the manager checks the running limit first).
+        """
+        async with self._control_lock:
+            if self.source.policy is None:
+                raise ControlError(
+                    409, "a replay plays a recorded log back: there is no robot to drive"
+                )
+            if not self.state.active:
+                raise ControlError(
+                    409, f"the session is {self.state}; reset it to drive the robot again"
+                )
+            radius_m = self.source.link.robot.radius_m
+            goal = GoTo((x_m, y_m), GoToSettings(robot_radius_m=radius_m))
+            problem = await self._in_worker(lambda: self._goal_problem(goal))
+            if problem is not None:
+                raise ControlError(422, problem)
+            self._run.set_goal(goal)
+            self.view.set_status(self.state, self.stats())
+            if self.state is SessionState.RUNNING:
+                if self._wake is not None:
+                    self._wake.set()  # a waiting teleop run scans again
+            else:
+                await self._start()
+            self._notify()
+
+    def _goal_problem(self, goal: GoTo) -> str | None:
+        with self._lock:  # the engine's map, between two steps
+            return self._run.goal_problem(goal)
+
+    def cancel_goal(self) -> None:
+        """Stop driving to the goal, if one is driven to (a move under way is finished)."""
+        self._cancel_goal("cancelled")
+
+    def _cancel_goal(self, detail: str) -> None:
+        if self._run.goal_driving:
+            self._run.cancel_goal(detail)
+            self.view.set_status(self.state, self.stats())
+            self._notify()
 
     def close(self, reason: str = "the session was deleted") -> None:
         """Release the link and the log; viewers are told the session is gone, and why."""
@@ -452,13 +502,15 @@ class Session:
             await asyncio.wait_for(self._wake.wait(), timeout=delay_s)
 
     def _teleop_idle(self) -> bool:
-        """A teleop session scans only when a command waits or one has just been played."""
+        """A teleop session scans only when a command waits, one has just been played, or a
+        goal is being driven to."""
         policy = self.source.policy
         return (
             isinstance(policy, TeleopPolicy)
             and self.steps > 0
             and not self._run.last_actions
             and not policy.pending
+            and not self._run.goal_driving
         )
 
     async def _wait_for_wake(self) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -37,6 +38,7 @@ from backend.slam.settings import MODES
 log = logging.getLogger(__name__)
 
 CONTROL_ACTIONS = ("start", "pause", "step", "stop", "reset")
+STEERING_ACTIONS = ("speed", "teleop", "go_to", "cancel_goal")
 
 
 class SessionManager:
@@ -344,11 +346,16 @@ class SessionManager:
             session.set_speed(float(options.get("speed", float("nan"))))
         elif action == "teleop":
             session.teleop(str(options.get("command", "")))
+        elif action == "go_to":
+            x_m, y_m = _coordinate(options.get("x"), "x"), _coordinate(options.get("y"), "y")
+            if session.state.can_start:  # a goal starts the session: within the limit
+                self.check_room_to_start()
+            await session.go_to(x_m, y_m)
+        elif action == "cancel_goal":
+            session.cancel_goal()
         else:
-            raise ServiceError(
-                422,
-                f"unknown action {action!r}; use one of {', '.join(CONTROL_ACTIONS)}, speed or teleop",
-            )
+            actions = ", ".join((*CONTROL_ACTIONS, *STEERING_ACTIONS))
+            raise ServiceError(422, f"unknown action {action!r}; use one of {actions}")
         return session
 
     async def delete(self, session_id: str) -> None:
@@ -384,3 +391,13 @@ class SessionManager:
         await asyncio.gather(*(stop(session) for session in list(self._live.values())))
         self._workers.shutdown(wait=True)
         self.storage.close()
+
+
+def _coordinate(value: object, name: str) -> float:
+    """A goal coordinate: a finite number of metres; ControlError 422 otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ControlError(
+            422,
+            f"go_to needs x and y, finite numbers of metres in the map frame; {name} is {value!r}",
+        )
+    return float(value)

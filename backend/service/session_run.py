@@ -3,7 +3,9 @@
 The source is the simulator (a SimLink on a world, driven by a policy), a real EV3
 (an EV3Link, driven by a policy) or a recorded log played back through a ReplayLink
 (no policy). One *step* is one scan: the link scans, the scan goes to the log and the
-engine, the policy answers with moves, the link makes them.
+engine, the policy answers with moves, the link makes them. A goal the user picked on the
+map (``go_to``) overrides the policy until it is reached, found unreachable or cancelled;
+then the policy goes on.
 
 This is plain synchronous code that tests call directly. The session (``session.py``)
 keeps the state, runs steps in worker threads one at a time, and replaces the run
@@ -22,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from backend.explore.actions import Action
+from backend.explore.go_to import GoalStatus, GoTo
 from backend.explore.policy import Policy
 from backend.explore.slam_view import SlamView
 from backend.links.base import LinkError, RobotLink
@@ -151,6 +154,10 @@ class SessionRun:
         self._coverage = 0.0 if world is not None else math.nan  # nothing is known yet
         self._coverage_due = -math.inf  # time.monotonic() from which a step measures again
         self.last_truth: Pose | None = None
+        self.last_best_pose: Pose | None = None  # the best particle's, after the last scan
+        # The goal being driven to, or the last one (arrived, unreachable, cancelled) until
+        # the next; read by the step's worker thread, replaced from the event loop.
+        self.goal: GoTo | None = None
         self.last_position_error_m = math.nan
         self.last_ess = math.nan
         self.last_t = math.nan
@@ -196,7 +203,9 @@ class SessionRun:
         try:
             policy = self.source.policy
             slam = SlamView.of(self.engine, estimate)  # builds the live map only if asked to
-            actions = [] if policy is None else policy.decide(observation, slam)
+            actions: list[Action] | None = self._drive_to_goal(slam, state)
+            if actions is None:
+                actions = [] if policy is None else policy.decide(observation, slam)
             for action in actions or []:
                 action.apply(link)
         except LinkError as error:  # the robot went away mid-move: it can be resumed
@@ -217,6 +226,47 @@ class SessionRun:
         finishes the run by itself is a stop)."""
         if self.finish_reason is None:
             self.finish_reason = reason
+        self.cancel_goal(f"the session finished ({self.finish_reason})")
+
+    # ------------------------------------------------------------------ the goal
+
+    def set_goal(self, goal: GoTo) -> None:
+        """Drive to ``goal`` from the next step on, instead of any goal before it."""
+        if self.goal is not None:
+            self.goal.cancel("replaced by a new goal")
+        self.goal = goal
+        self.view.set_goal_path(None)
+
+    def cancel_goal(self, detail: str) -> None:
+        """Stop driving to the goal (if one is driven to); the policy goes on."""
+        if self.goal is not None and self.goal.driving:
+            self.goal.cancel(detail)
+            self.view.set_goal_path(None)
+
+    @property
+    def goal_driving(self) -> bool:
+        return self.goal is not None and self.goal.driving
+
+    def goal_problem(self, goal: GoTo) -> str | None:
+        """Why ``goal`` cannot be driven to on the map as it stands; None when it can, and
+        before the first scan (then the first scan's map decides). Not during a step."""
+        if self.last_best_pose is None:
+            return None
+        return goal.problem(self.last_best_pose, self.engine.best_map(rebuild=False))
+
+    def _drive_to_goal(self, slam: SlamView, state: SessionState) -> list[Action] | None:
+        """The goal's moves while it is being driven to; None: the policy decides (there is
+        no goal, or it was cancelled while this step planned: a teleop command then plays
+        at once). The step that finds the goal reached or unreachable makes no move, so
+        the robot stands where the goal left it until the next scan."""
+        goal = self.goal
+        if goal is None or not goal.driving:
+            return None
+        actions = goal.next_actions(slam.best_pose, slam.live_map())
+        path = goal.path
+        self.view.set_goal_path(path.waypoints_m if path is not None and goal.driving else None)
+        self.view.set_status(state, self.stats())
+        return None if goal.status is GoalStatus.CANCELLED else actions
 
     def _finished(self, reason: FinishReason, robot_dt_s: float = 0.0) -> StepOutcome:
         self.finish(reason)
@@ -228,12 +278,14 @@ class SessionRun:
 
     def _failed(self, error: Exception) -> StepOutcome:
         log.error("session %s failed in a step", self.session_id, exc_info=error)
+        self.cancel_goal("the session failed")
         return StepOutcome(ended=SessionState.FAILED, error=f"{type(error).__name__}: {error}")
 
     def _record_estimate(
         self, observation: Observation, estimate: SlamEstimate, state: SessionState
     ) -> None:
         self.last_ess = float(estimate.effective_sample_size)
+        self.last_best_pose = estimate.best_pose
         self.last_t = float(observation.t)
         truth_map = None
         if observation.truth is not None:
@@ -298,6 +350,7 @@ class SessionRun:
             "known_area_m2": known_m2,
             "right_angle_confidence": self.engine.right_angle_confidence,  # None: prior off
             "finish_reason": self.finish_reason,  # None until the run finishes
+            "goal": self.goal.report() if self.goal is not None else None,  # the last go-to
         }
         link = self.source.link
         if self.source.kind == "ev3":  # a real robot: is it there right now?

@@ -2,7 +2,7 @@
 
 Each viewer has a sender (waits for the session to change, sends one frame with
 everything new since its cursor, at most ``max_frames_per_s``) and a receiver
-(JSON control and teleop messages). A slow viewer blocks only its own sender,
+(JSON control, teleop and go-to messages). A slow viewer blocks only its own sender,
 which then coalesces: there is no queue to grow.
 """
 
@@ -130,6 +130,8 @@ async def _receive_messages(
                     parsed["action"],
                     speed=parsed.get("speed"),
                     command=parsed.get("command"),
+                    x=parsed.get("x"),
+                    y=parsed.get("y"),
                 )
             elif parsed["type"] == "teleop":
                 await sessions.control(session.id, "teleop", command=parsed["command"])

@@ -225,6 +225,15 @@ export class Api {
     return this.post(id, { action: "teleop", command }, "Driving");
   }
 
+  /** Drive to a point of the map frame (m) along a planned path; starts a session that waits. */
+  goTo(id: string, x: number, y: number): Promise<SessionInfo> {
+    return this.post(id, { action: "go_to", x, y }, "Going there");
+  }
+
+  cancelGoal(id: string): Promise<SessionInfo> {
+    return this.post(id, { action: "cancel_goal" }, "Cancelling the goal");
+  }
+
   private post(id: string, body: object, what: string): Promise<SessionInfo> {
     return this.request(what, `/api/sessions/${encodeURIComponent(id)}/control`, {
       method: "POST",

@@ -1,12 +1,31 @@
-/** Mouse on the map: wheel zooms at the cursor, dragging pans, the cursor's world coordinates. */
+/**
+ * Mouse and touch on the map: wheel zooms at the cursor, dragging pans, the cursor's world
+ * coordinates; a tap (a press that barely moves) with the "Go to" tool on, or a shift+click,
+ * picks a point of the map frame.
+ */
 
 import type { Renderer } from "./renderer";
-import { formatPoint } from "./view";
+import { formatPoint, type Point } from "./view";
 
-export function attachCanvasInput(renderer: Renderer, coords: HTMLElement): void {
+/** A press that moved less than this (CSS pixels) before its release is a tap, not a pan. */
+export const TAP_SLOP_PX = 5;
+
+/** Whether a press at `down` released at `up` is a tap. */
+export function isTap(down: Point, up: Point, slopPx = TAP_SLOP_PX): boolean {
+  return Math.hypot(up.x - down.x, up.y - down.y) < slopPx;
+}
+
+export interface Picking {
+  /** Whether a plain tap picks a point (the "Go to" tool is on); shift+click always does. */
+  active(): boolean;
+  /** The map-frame point picked. */
+  pick(point: Point): void;
+}
+
+export function attachCanvasInput(renderer: Renderer, coords: HTMLElement, picking: Picking | null = null): void {
   const canvas = renderer.canvas;
   const view = renderer.view;
-  let drag: { x: number; y: number; id: number } | null = null;
+  let drag: { x: number; y: number; id: number; down: Point; shift: boolean } | null = null;
   const local = (event: MouseEvent): { x: number; y: number } => {
     const rect = canvas.getBoundingClientRect();
     return { x: event.clientX - rect.left, y: event.clientY - rect.top };
@@ -24,7 +43,8 @@ export function attachCanvasInput(renderer: Renderer, coords: HTMLElement): void
   );
   canvas.addEventListener("pointerdown", (event) => {
     if (event.button !== 0) return;
-    drag = { ...local(event), id: event.pointerId };
+    const p = local(event);
+    drag = { ...p, id: event.pointerId, down: p, shift: event.shiftKey };
     canvas.setPointerCapture(event.pointerId);
     canvas.classList.add("panning");
   });
@@ -33,14 +53,27 @@ export function attachCanvasInput(renderer: Renderer, coords: HTMLElement): void
     coords.textContent = formatPoint(renderer.screenToMap(p));
     if (drag === null || drag.id !== event.pointerId) return;
     view.panBy(p.x - drag.x, p.y - drag.y);
-    drag = { ...p, id: drag.id };
+    drag = { ...drag, ...p };
     renderer.invalidate();
   });
   const end = (): void => {
     drag = null;
     canvas.classList.remove("panning");
   };
-  canvas.addEventListener("pointerup", end);
+  canvas.addEventListener("pointerup", (event) => {
+    const press = drag;
+    end();
+    if (press === null || press.id !== event.pointerId || picking === null) return;
+    const up = local(event);
+    if ((press.shift || picking.active()) && isTap(press.down, up)) {
+      // a tap does not pan: undo the pixel or two it may have moved
+      if (press.x !== press.down.x || press.y !== press.down.y) {
+        view.panBy(press.down.x - press.x, press.down.y - press.y);
+        renderer.invalidate();
+      }
+      picking.pick(renderer.screenToMap(press.down));
+    }
+  });
   canvas.addEventListener("pointercancel", end);
   canvas.addEventListener("pointerleave", () => {
     if (drag === null) coords.textContent = "";

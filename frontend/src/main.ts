@@ -5,8 +5,15 @@
  * `window.__ev3slam` has getters `sessionId`, `state`, `step`, `pose` (best particle, map frame),
  * `truth`, `tileCount`, `occupiedCells`, `framesReceived`, `framesApplied`, `framesDrawn`,
  * `drawMs`, `connection` (the WebSocket state: idle, connecting, connected, waiting, closed),
- * and one action, `dropConnection()`, which closes the WebSocket as a network failure would
- * (the dashboard then reconnects and resynchronises from the snapshot).
+ * `goal` (the last go-to goal: x, y, status, detail, remaining_m), `goalPathPoints` (points of
+ * the planned path in the last drawn frame), `goalPathsDrawn` (frames drawn with one),
+ * `goToActive` (the "Go to" tool is on), `screenOf(x, y)` (where a map-frame point lies on the
+ * canvas, CSS pixels from its top-left corner), and one action, `dropConnection()`, which
+ * closes the WebSocket as a network failure would (the dashboard then reconnects and
+ * resynchronises from the snapshot).
+ *
+ * Go to: with the "Go to" tool on (or with shift held), a tap on the map sends the robot there
+ * (`go_to` in docs/protocol.md); another tap replaces the goal, a teleop key cancels it.
  *
  * `?bench=1` runs the drawing benchmark instead of the app (see bench.ts).
  */
@@ -90,12 +97,17 @@ class Dashboard {
   private finalBaseline: number | null | undefined = undefined;
   private finalPolls = 0;
   private busy = false;
+  /** The "Go to" tool: a tap on the map picks the robot's goal. */
+  private goToOn = false;
+  /** The goal whose outcome the page last told the user about (x, y and status). */
+  private toldGoal = "";
 
   private readonly buttons = {
     start: byTestId<HTMLButtonElement>("start"),
     pause: byTestId<HTMLButtonElement>("pause"),
     step: byTestId<HTMLButtonElement>("step"),
     reset: byTestId<HTMLButtonElement>("reset"),
+    goTo: byTestId<HTMLButtonElement>("go-to"),
   };
   private readonly fields = {
     policy: byId<HTMLSelectElement>("policy"),
@@ -113,7 +125,10 @@ class Dashboard {
     const canvas = byTestId<HTMLCanvasElement>("map-canvas");
     this.renderer = new Renderer(canvas, this.model);
     new ResizeObserver(() => this.renderer.resize()).observe(canvas);
-    attachCanvasInput(this.renderer, byId("cursor"));
+    attachCanvasInput(this.renderer, byId("cursor"), {
+      active: () => this.goToOn,
+      pick: (point) => void this.goTo(point),
+    });
     this.renderer.onDrawn = () => this.afterDraw();
 
     this.worlds = new WorldPicker(this.api, {
@@ -144,6 +159,7 @@ class Dashboard {
     this.buttons.step.addEventListener("click", () => void this.run("step"));
     this.buttons.pause.addEventListener("click", () => void this.control("pause"));
     this.buttons.reset.addEventListener("click", () => void this.control("reset"));
+    this.buttons.goTo.addEventListener("click", () => this.setGoToTool(!this.goToOn));
     this.fields.speed.addEventListener("change", () => void this.changeSpeed());
     const runSettings = [this.fields.policy, this.fields.particles, this.fields.maxSteps, this.fields.squareWalls];
     for (const field of runSettings) {
@@ -159,11 +175,12 @@ class Dashboard {
     }
     listenForKeys(
       window,
-      () => this.session !== null && this.settings?.policy === "teleop",
+      () => this.session !== null && (this.settings?.policy === "teleop" || this.model.goal?.status === "driving"),
       (command) => this.teleop(command),
     );
     window.addEventListener("keydown", (event) => {
       if ((event.key === "f" || event.key === "F") && event.target === this.renderer.canvas) this.renderer.fit();
+      if (event.key === "Escape" && this.goToOn) this.setGoToTool(false);
     });
     updateDownloads(this.downloads, null, false);
     this.ev3 = new Ev3Panel(this.api, {
@@ -343,11 +360,51 @@ class Dashboard {
     }
   }
 
+  /** A teleop key: a command for a teleop session (the server cancels any goal first), and
+   * for a session driven by another policy, the end of the drive to the goal. */
   private teleop(command: TeleopCommand): void {
     const id = this.session?.id;
     if (id === undefined) return;
+    if (this.settings?.policy !== "teleop") {
+      if (this.stream?.send({ type: "control", action: "cancel_goal" })) return;
+      this.api.cancelGoal(id).catch((error: unknown) => this.showSessionError(String((error as Error).message)));
+      return;
+    }
     if (this.stream?.send({ type: "teleop", command })) return;
     this.api.teleop(id, command).catch((error: unknown) => this.showSessionError(String((error as Error).message)));
+  }
+
+  private setGoToTool(on: boolean): void {
+    this.goToOn = on && !this.buttons.goTo.disabled;
+    this.buttons.goTo.setAttribute("aria-pressed", String(this.goToOn));
+    this.renderer.canvas.classList.toggle("picking", this.goToOn);
+  }
+
+  /** Send the robot to a point of the map frame (REST, so that a refusal says why at once). */
+  private async goTo(point: { x: number; y: number }): Promise<void> {
+    const id = this.session?.id;
+    if (id === undefined || !this.session?.live || this.settings?.source === "log") {
+      this.showSessionError("Start a simulated or EV3 session first; then pick where the robot should go.");
+      return;
+    }
+    this.showSessionError(null);
+    try {
+      this.session = await this.api.goTo(id, point.x, point.y);
+      this.updateButtons();
+    } catch (error) {
+      this.showSessionError(error instanceof ApiError ? `Cannot go there: ${error.message}` : String(error));
+    }
+  }
+
+  /** Say when a goal turns out unreachable (the robot then does not move). */
+  private tellGoal(): void {
+    const goal = this.model.goal;
+    const key = goal === null ? "" : `${goal.x},${goal.y},${goal.status}`;
+    if (key === this.toldGoal) return;
+    this.toldGoal = key;
+    if (goal?.status === "unreachable") {
+      this.showSessionError(`The robot cannot go there: ${goal.detail ?? "no path leads there"}.`);
+    }
   }
 
   private async guard(work: () => Promise<void>): Promise<void> {
@@ -465,6 +522,7 @@ class Dashboard {
     const stateChanged = model.state !== this.shownState;
     this.shownState = model.state;
     showStats(document, formatStats(model.stats, this.settings?.max_steps ?? null, model.step));
+    this.tellGoal();
     if (this.settings?.source === "ev3") this.ev3.showLink(model.stats.link_connected, model.stats.link_error);
     const label = stateLabel(model.state, model.stats.finish_reason);
     if (this.badge.textContent !== label) this.badge.textContent = label;
@@ -497,6 +555,9 @@ class Dashboard {
     this.buttons.pause.disabled = this.busy || !s.pause;
     this.buttons.step.disabled = this.busy || !(s.step || fresh);
     this.buttons.reset.disabled = this.busy || !s.reset;
+    const drivable = this.session !== null && this.session.live && this.settings?.source !== "log" && isActive(state);
+    this.buttons.goTo.disabled = !drivable;
+    if (!drivable && this.goToOn) this.setGoToTool(false);
   }
 
   /** The debug hook (see the module comment). */
@@ -538,6 +599,21 @@ class Dashboard {
       },
       get connection() {
         return app.stream?.state.kind ?? "idle";
+      },
+      get goal() {
+        return app.model.goal ? { ...app.model.goal } : null;
+      },
+      get goalPathPoints() {
+        return app.renderer.goalPathPoints;
+      },
+      get goalPathsDrawn() {
+        return app.renderer.goalPathsDrawn;
+      },
+      get goToActive() {
+        return app.goToOn;
+      },
+      screenOf(x: number, y: number): { x: number; y: number } {
+        return app.renderer.mapToScreen({ x, y });
       },
       dropConnection(): void {
         app.stream?.drop();

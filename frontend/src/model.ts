@@ -4,7 +4,7 @@
  * (no DOM) apart from the tile cache's bitmaps, which are made lazily by the renderer.
  */
 
-import { type Frame, type FrameMeta, type Stats, type WorldPlacement, sectionOf } from "./protocol";
+import { type Frame, type FrameMeta, type GoalReport, type Stats, type WorldPlacement, sectionOf } from "./protocol";
 import type { ShownState } from "./session_state";
 import { type SurfaceFactory, TileCache } from "./tile_cache";
 
@@ -55,6 +55,8 @@ export class SessionModel {
   readonly odometryPath = new Polyline();
   /** The true path in the simulator: the `truth_trajectory` section, or each frame's `truth`. */
   readonly truthPath = new Polyline();
+  /** The planned path to the go-to goal (x, y pairs, map frame), empty when none is driven to. */
+  goalPath: Float64Array = new Float64Array(0);
   framesApplied = 0;
   /** Set by every change; the renderer clears it when it has drawn. */
   dirty = true;
@@ -63,6 +65,11 @@ export class SessionModel {
 
   constructor(surfaces: SurfaceFactory) {
     this.tiles = new TileCache(surfaces);
+  }
+
+  /** The last go-to goal, from the stats (null: none since the run began). */
+  get goal(): GoalReport | null {
+    return this.stats.goal ?? null;
   }
 
   /** Forget everything (a different session, or none). */
@@ -76,6 +83,7 @@ export class SessionModel {
     this.pose = this.meanPose = this.truth = null;
     this.particles = new Float32Array(0);
     this.scan = new Float32Array(0);
+    this.goalPath = new Float64Array(0);
     this.trajectory.clear();
     this.truthPath.clear();
     this.odometryPath.clear();
@@ -132,6 +140,9 @@ export class SessionModel {
     if (particles !== null) this.particles = particles.data.slice();
     const scan = sectionOf(frame, "scan", Float32Array);
     if (scan !== null) this.scan = scan.data.slice();
+    // every frame carries the whole path while a goal is driven to, and none otherwise
+    const goalPath = sectionOf(frame, "goal_path", Float64Array);
+    this.goalPath = goalPath !== null ? goalPath.data.slice() : new Float64Array(0);
 
     const odometry = sectionOf(frame, "odometry_trajectory", Float64Array);
     if (odometry !== null) {

@@ -68,6 +68,22 @@ export interface Stats {
   link_error?: string | null;
   /** Why a finished session finished: explored, step limit, stopped, log ended; else null. */
   finish_reason?: string | null;
+  /** The last go-to goal (map frame), or null when none was given since the run began. */
+  goal?: GoalReport | null;
+}
+
+/** Where a go-to goal stands: `driving` towards it, `arrived`, `unreachable` or `cancelled`. */
+export type GoalStatus = "driving" | "arrived" | "unreachable" | "cancelled";
+
+/** A go-to goal as the stats carry it; its planned path is the frame's `goal_path` section. */
+export interface GoalReport {
+  x: number;
+  y: number;
+  status: GoalStatus;
+  /** Why it is unreachable or was cancelled; null otherwise. */
+  detail: string | null;
+  /** The length of the planned path still to drive (m), while driving. */
+  remaining_m: number | null;
 }
 
 /** Where the world image lies relative to the SLAM map frame (simulator snapshots only). */

@@ -3,7 +3,8 @@
  * the true world (simulator, optional) under the map tiles (grey unknown, white free, black
  * occupied; cached bitmaps from the tile cache), the true and estimated trajectories, the
  * current scan's rays, the particle cloud coloured and sized by weight, the robot with its
- * heading (and its true pose as a ghost), and a scale bar in metres.
+ * heading (and its true pose as a ghost), the go-to goal with its planned path while the robot
+ * drives there, and a scale bar in metres.
  */
 
 import type { SessionModel } from "./model";
@@ -33,6 +34,8 @@ const COLOURS = {
   robot: "#c8102e",
   robotEdge: "#ffffff",
   ghost: "#15803d",
+  goal: "#6d28d9",
+  goalHalo: "rgba(255, 255, 255, 0.9)",
 };
 
 /** Low to high weight: light blue to deep magenta, readable on white, grey and black cells. */
@@ -90,6 +93,10 @@ export class Renderer {
     trajectory: true,
   };
   framesDrawn = 0;
+  /** Points of the planned path to the goal in the last drawn frame (0: none drawn). */
+  goalPathPoints = 0;
+  /** Frames drawn with a planned path to a goal. */
+  goalPathsDrawn = 0;
   /** Milliseconds the last draws took (a moving average). */
   drawMs = 0;
   /** Milliseconds the last draw took. */
@@ -242,6 +249,12 @@ export class Renderer {
     return { minX: Math.min(...xs), minY: Math.min(...ys), maxX: Math.max(...xs), maxY: Math.max(...ys) };
   }
 
+  /** A point of the SLAM map frame (metres) on the canvas (CSS pixels). */
+  mapToScreen(p: { x: number; y: number }): { x: number; y: number } {
+    const { c, s } = this.rotation();
+    return this.view.toScreen({ x: c * p.x - s * p.y, y: s * p.x + c * p.y });
+  }
+
   /** A canvas point (CSS pixels) in the SLAM map frame (metres). */
   screenToMap(p: { x: number; y: number }): { x: number; y: number } {
     const d = this.view.toWorld(p);
@@ -284,6 +297,7 @@ export class Renderer {
     if (this.layers.truth && model.truth !== null) this.drawRobot(model.truth, true);
     if (model.pose !== null) this.drawRobot(model.pose, false);
     else if (world !== null && model.sessionId === null) this.drawRobot(this.previewStart, false);
+    this.drawGoal();
     this.drawScaleBar();
 
     this.framesDrawn += 1;
@@ -492,6 +506,53 @@ export class Renderer {
     ctx.lineTo(hx, hy);
     ctx.lineWidth = ghost ? 2 : 3;
     ctx.strokeStyle = ghost ? COLOURS.ghost : COLOURS.robot;
+    ctx.stroke();
+  }
+
+  /** The goal being driven to, and the path planned to it (the server replans every scan). */
+  private drawGoal(): void {
+    const goal = this.model.goal;
+    const path = this.model.goalPath;
+    this.goalPathPoints = 0;
+    if (goal === null || goal.status !== "driving") return;
+    const ctx = this.context;
+    const m = this.m;
+    const count = Math.floor(path.length / 2);
+    if (count >= 2) {
+      ctx.beginPath();
+      for (let i = 0; i < count; i += 1) {
+        const x = path[2 * i] as number;
+        const y = path[2 * i + 1] as number;
+        const sx = m.a * x + m.c * y + m.e;
+        const sy = m.b * x + m.d * y + m.f;
+        if (i === 0) ctx.moveTo(sx, sy);
+        else ctx.lineTo(sx, sy);
+      }
+      ctx.lineJoin = "round";
+      ctx.lineWidth = 5;
+      ctx.strokeStyle = COLOURS.goalHalo;
+      ctx.stroke();
+      ctx.setLineDash([7, 5]);
+      ctx.lineWidth = 2.5;
+      ctx.strokeStyle = COLOURS.goal;
+      ctx.stroke();
+      ctx.setLineDash([]);
+      this.goalPathPoints = count;
+      this.goalPathsDrawn += 1;
+    }
+    const gx = m.a * goal.x + m.c * goal.y + m.e;
+    const gy = m.b * goal.x + m.d * goal.y + m.f;
+    ctx.beginPath();
+    ctx.arc(gx, gy, 9, 0, 2 * Math.PI);
+    ctx.moveTo(gx - 13, gy);
+    ctx.lineTo(gx + 13, gy);
+    ctx.moveTo(gx, gy - 13);
+    ctx.lineTo(gx, gy + 13);
+    ctx.lineWidth = 5;
+    ctx.strokeStyle = COLOURS.goalHalo;
+    ctx.stroke();
+    ctx.lineWidth = 2;
+    ctx.strokeStyle = COLOURS.goal;
     ctx.stroke();
   }
 

@@ -1,6 +1,6 @@
 /** The stats panel: the session's figures in words and units, and the progress bar. */
 
-import type { Stats } from "./protocol";
+import type { GoalReport, Stats } from "./protocol";
 
 export interface StatsText {
   steps: string;
@@ -12,6 +12,7 @@ export interface StatsText {
   time: string;
   bumps: string;
   rightAngles: string;
+  goal: string;
   /** 0…1 towards the step limit. */
   progress: number;
 }
@@ -38,6 +39,7 @@ export function formatStats(stats: Stats, maxSteps: number | null, step: number 
     time: finite(stats.robot_time_s) ? formatDuration(stats.robot_time_s) : DASH,
     bumps: finite(stats.bumps) ? String(stats.bumps) : DASH,
     rightAngles: describeRightAngles(stats.right_angle_confidence),
+    goal: describeGoal(stats.goal),
     progress: steps !== null && maxSteps ? Math.min(1, steps / maxSteps) : 0,
   };
 }
@@ -50,6 +52,13 @@ export function describeRightAngles(confidence: number | null | undefined): stri
   if (confidence >= 0.995) return "in use";
   if (confidence <= 0.005) return "walls not square";
   return `partly (${(confidence * 100).toFixed(0)} %)`;
+}
+
+/** The go-to goal in a few words: "driving, 33 cm to go", "arrived", "unreachable". */
+export function describeGoal(goal: GoalReport | null | undefined): string {
+  if (goal === null || goal === undefined) return DASH;
+  if (goal.status === "driving" && finite(goal.remaining_m)) return `driving, ${(goal.remaining_m * 100).toFixed(0)} cm to go`;
+  return goal.status;
 }
 
 export function formatDuration(seconds: number): string {
@@ -73,6 +82,7 @@ export function showStats(root: Document, text: StatsText): void {
   set("stat-time", text.time);
   set("stat-bumps", text.bumps);
   set("stat-right-angles", text.rightAngles);
+  set("stat-goal", text.goal);
   const bar = root.getElementById("progress-bar");
   if (bar !== null) bar.style.width = `${(text.progress * 100).toFixed(1)}%`;
 }

@@ -130,6 +130,31 @@ def test_an_ev3_session_can_explore(client: TestClient, agent_port: int) -> None
     assert client.delete(f"/api/sessions/{session_id}").status_code == 204
 
 
+def test_an_ev3_session_goes_to_a_goal(client: TestClient, agent_port: int) -> None:
+    body = {"source": "ev3", "host": "127.0.0.1", "port": agent_port, "token": TOKEN}
+    reply = client.post("/api/sessions", json={**body, "policy": "teleop", "particles": 20})
+    session_id = reply.json()["id"]
+    url = f"/api/sessions/{session_id}/control"
+    client.post(url, json={"action": "step"})
+    # The map frame of a robot starts where it stands, facing +x: 30 cm ahead, 10 cm left.
+    goal = (0.3, 0.1)
+    reply = client.post(url, json={"action": "go_to", "x": goal[0], "y": goal[1]})
+    assert reply.status_code == 200, reply.text
+    assert reply.json()["state"] == "running"  # the goal started the paused session
+    report: dict[str, object] = {}
+    for _ in range(600):
+        report = client.get(f"/api/sessions/{session_id}").json()["stats"]["goal"]
+        if report["status"] != "driving":
+            break
+        time.sleep(0.05)
+    assert report["status"] == "arrived", report
+    client.post(url, json={"action": "stop"})
+    rows = client.get(f"/api/sessions/{session_id}/trajectory.csv").text.splitlines()
+    x, y = (float(v) for v in rows[-1].split(",")[1:3])
+    assert math.hypot(x - goal[0], y - goal[1]) <= 0.05
+    assert client.delete(f"/api/sessions/{session_id}").status_code == 204
+
+
 def test_wrong_token_and_no_agent_are_502(client: TestClient, agent_port: int) -> None:
     body = {"source": "ev3", "host": "127.0.0.1", "policy": "teleop", "particles": 10}
     reply = client.post("/api/sessions", json={**body, "port": agent_port, "token": "wrong"})
