@@ -14,17 +14,15 @@ from __future__ import annotations
 import asyncio
 import json
 import os
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from backend.bench.server_process import Server, request
 from backend.service.frames import decode_frame
 
 SESSIONS = 8
@@ -51,44 +49,12 @@ def run(quick: bool = False) -> str:
     return _report(result, duration_s)
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _request(url: str, body: dict[str, Any] | None = None) -> Any:
-    data = json.dumps(body).encode() if body is not None else None
-    request = urllib.request.Request(
-        url,
-        data=data,
-        headers={"Content-Type": "application/json"},
-        method="POST" if data else "GET",
-    )
-    with urllib.request.urlopen(request, timeout=30) as reply:
-        return json.load(reply)
-
-
 def _measure(folder: Path, duration_s: float) -> dict[str, Any]:
-    port = _free_port()
-    base = f"http://127.0.0.1:{port}"
-    server = subprocess.Popen(
-        [sys.executable, "-m", "backend", "serve", "--port", str(port), "--data-dir", str(folder)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    server = Server(folder)
+    base = server.base
     try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                _request(f"{base}/api/health")
-                break
-            except OSError:
-                if time.monotonic() > deadline or server.poll() is not None:
-                    raise RuntimeError("the server did not start") from None
-                time.sleep(0.1)
         ids = [
-            _request(
+            request(
                 f"{base}/api/sessions",
                 {
                     "world_id": WORLDS[i % len(WORLDS)],
@@ -102,19 +68,13 @@ def _measure(folder: Path, duration_s: float) -> dict[str, Any]:
             for i in range(SESSIONS)
         ]
         cpu_before = _cpu_seconds(server.pid)
-        viewers = asyncio.run(_watch(port, ids, duration_s))
+        viewers = asyncio.run(_watch(server.port, ids, duration_s))
         cpu_s = _cpu_seconds(server.pid) - cpu_before
         peak_rss_mb = _peak_rss_mb(server.pid)
-        sessions = [_request(f"{base}/api/sessions/{i}") for i in ids]
+        sessions = [request(f"{base}/api/sessions/{i}") for i in ids]
     finally:
-        stopping = time.monotonic()
-        server.terminate()  # a graceful stop: every session pauses and writes its final snapshot
-        try:
-            server.wait(timeout=SHUTDOWN_LIMIT_S)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
-        shutdown_s = time.monotonic() - stopping
+        # A graceful stop: every session pauses and writes its final snapshot.
+        shutdown_s = server.stop(SHUTDOWN_LIMIT_S)
     return {
         "viewers": viewers,
         "cpu_s": cpu_s,

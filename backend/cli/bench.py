@@ -22,6 +22,7 @@ SUITES = {
     "slam": "backend.bench.slam_accuracy",
     "explore": "backend.bench.exploration",
     "service": "backend.bench.service_load",
+    "growth": "backend.bench.service_growth",
     "dashboard": "backend.bench.dashboard_fps",
 }
 

@@ -12,6 +12,7 @@ from starlette.concurrency import run_in_threadpool
 from backend.links.ev3_link import DEFAULT_AGENT_PORT
 from backend.service.dependencies import Sessions
 from backend.service.routes_worlds import CreatedOut
+from backend.service.session import Session
 from backend.service.session_run import SessionConfig
 from backend.service.session_state import FinishReason, SessionState
 from backend.service.snapshots import (
@@ -95,16 +96,21 @@ class SessionOut(BaseModel):
     error: str | None
     live: bool = Field(description="false for sessions restored from storage (download only)")
     snapshot_at: float | None = Field(description="Unix time of the last saved map snapshot")
+    saving_map: bool = Field(
+        description="a snapshot (after a pause, step or stop, or a periodic one) is still "
+        "writing its files; the downloads wait for it"
+    )
     created: float
     updated: float
     websocket_url: str
     downloads: dict[str, str]
 
     @classmethod
-    def of(cls, record: SessionRecord, live: bool) -> SessionOut:
+    def of(cls, record: SessionRecord, session: Session | None) -> SessionOut:
         return cls(
             **vars(record),
-            live=live,
+            live=session is not None,
+            saving_map=session is not None and session.saving_map,
             websocket_url=f"/ws/sessions/{record.id}",
             downloads={name: f"/api/sessions/{record.id}/{name}" for name in DOWNLOADS},
         )
@@ -143,7 +149,7 @@ async def create_session(sessions: Sessions, body: SessionIn) -> CreatedOut:
 @router.get("/sessions", response_model=list[SessionOut])
 def list_sessions(sessions: Sessions) -> list[SessionOut]:
     """Every session, oldest first, including those restored from storage after a restart."""
-    return [SessionOut.of(record, live) for record, live in sessions.list()]
+    return [SessionOut.of(record, session) for record, session in sessions.list()]
 
 
 @router.get("/sessions/{session_id}", response_model=SessionOut)
@@ -162,7 +168,7 @@ async def control_session(sessions: Sessions, session_id: str, body: ControlIn) 
     session = await sessions.control(
         session_id, body.action, speed=body.speed, command=body.command, x=body.x, y=body.y
     )
-    return SessionOut.of(session.record(), True)
+    return SessionOut.of(session.record(), session)
 
 
 @router.delete("/sessions/{session_id}", status_code=204)
@@ -192,18 +198,22 @@ async def robot_status(sessions: Sessions, session_id: str) -> RobotOut:
 
 
 @router.get("/sessions/{session_id}/{file_name}", response_class=FileResponse)
-def download(sessions: Sessions, session_id: str, file_name: str) -> FileResponse:
-    """The last snapshot's map files (as the offline runner writes them) and the session's log."""
+async def download(sessions: Sessions, session_id: str, file_name: str) -> FileResponse:
+    """The last snapshot's map files (as the offline runner writes them) and the session's log.
+
+    After a pause, step or stop the answer waits until that snapshot's files are in place."""
     if file_name not in DOWNLOADS:
         raise HTTPException(404, f"no download {file_name!r}; choose one of {', '.join(DOWNLOADS)}")
-    sessions.record(session_id)  # 404 if unknown
+    _, session = sessions.record(session_id)  # 404 if unknown
+    if session is not None:
+        await session.map_files_ready()
     storage = sessions.storage
     if file_name == "log.jsonl":
         path = storage.session_log_path(session_id)
     else:
         folder = storage.session_map_dir(session_id)
         if file_name == QUADTREE_FILE:  # a snapshot saved while running has none: make it
-            restore_quadtree(folder)
+            await run_in_threadpool(restore_quadtree, folder)
         path = folder / file_name
     if not path.is_file():
         raise HTTPException(

@@ -8,6 +8,11 @@ in worker threads, so the event loop keeps serving requests and WebSocket viewer
 while several sessions compute; :meth:`teleop` and :meth:`go_to` steer the robot.
 :meth:`step_blocking`, :meth:`reset_blocking` and :meth:`write_snapshot` are the
 synchronous core that tests call directly.
+
+Snapshots are read between steps and saved in the background (``snapshot_jobs``):
+pause, step and stop answer without waiting for the map files, which land a moment
+later (``snapshot_at`` moves when they are all in place); whatever changes the run
+next (a resumed loop, a step, a reset) waits until the snapshot before it has read it.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from backend.service.frames import nan_to_none
 from backend.service.live_view import LiveView
 from backend.service.session_run import SessionConfig, SessionRun, Source, SourceFactory
 from backend.service.session_state import FinishReason, SessionState
+from backend.service.snapshot_jobs import Capture, SnapshotJobs
 from backend.service.storage import SessionRecord, Storage
 from backend.slam.engine import SlamEngine
 from backend.slam.observation import Observation
@@ -41,6 +47,10 @@ from backend.slam.pose import Pose
 log = logging.getLogger(__name__)
 
 _T = TypeVar("_T")
+
+# A running session reads its periodic snapshot (the live map, the stats) between two steps;
+# it waits at most this share of its time for that, the interval growing if need be.
+SNAPSHOT_TIME_SHARE = 0.05
 
 
 class Session:
@@ -76,6 +86,11 @@ class Session:
         self._control_lock = asyncio.Lock()  # one control at a time (binds to a loop on first wait)
         self._wake: asyncio.Event | None = None
         self._listeners: list[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = []
+        self._snapshots = SnapshotJobs()
+        self._snapshot_jobs: set[asyncio.Future[float | None]] = set()
+        # Done once the last final snapshot begun (pause, step, stop) has read the run.
+        self._final_read: asyncio.Future[None] | None = None
+        self._periodic_failure: BaseException | None = None  # a periodic save that failed
         self._run = self._open_run(None)
 
     def _open_run(self, view: LiveView | None) -> SessionRun:
@@ -144,6 +159,14 @@ class Session:
         self.error = error
         self.updated = time.time()
         self.view.set_status(state, self.stats())
+        self._storage.update_session(
+            self.id,
+            state=state,
+            finish_reason=self._run.finish_reason,
+            steps=self.steps,
+            error=error,
+            clear_error=error is None,
+        )
 
     def reset_blocking(self) -> None:
         """Start over with the same settings: new engine, robot back at the start, new log."""
@@ -164,44 +187,142 @@ class Session:
 
     def write_snapshot(self, final: tuple[SessionState, str | None] | None = None) -> float:
         """Save the map files and the stats (see :func:`snapshots.write_snapshot`) and record
-        them in storage; returns the time. ``final`` is the (state, error) the run ends with.
+        them in storage, here and now; returns the time. ``final`` is the (state, error) the
+        run ends with. The controls do the same in the background (:meth:`_snapshot_later`).
 
         ``snapshot_at`` in storage is set only after every file is in place, so a
         crash mid-snapshot leaves the previous, complete one described correctly.
 
         While running, the snapshot is the live map (its cost is bounded by the
         map's size); otherwise the map rebuilt along the best trajectory, exactly
-        what the offline runner exports (its cost grows with the steps).
+        what the offline runner exports (settling the free space redraws only what
+        changed since the last time, see ``settled_free_space``).
         """
+        state, error = final if final is not None else (self.state, self.error)
+        rebuild = final is not None or self.state is not SessionState.RUNNING
+        saved_at = self._snapshots.run(
+            lambda: self._read_snapshot(state, error, rebuild), self._save_snapshot
+        )
+        return saved_at if saved_at is not None else time.time()
+
+    def _read_snapshot(self, state: SessionState, error: str | None, rebuild: bool) -> Capture:
+        """What a snapshot saves, read between two steps. ``rebuild``: settle the free space
+        first, so that the live map (viewers are sent its changed tiles) is what the files hold."""
         with self._lock:
-            state, error = final if final is not None else (self.state, self.error)
             stats = nan_to_none(self.stats())
             reason = self._run.finish_reason
             if self.steps == 0:
-                self._storage.update_session(
-                    self.id, state=state, finish_reason=reason, steps=0, stats=stats
-                )
-                return time.time()
-            rebuild = final is not None or self.state is not SessionState.RUNNING
-            if rebuild:  # the live map too: viewers then see what the files hold
+                return Capture(state, error, reason, 0, stats, None, final=False)
+            if rebuild:
                 self.view.apply_tiles(self.engine.settle_free_space())
             grid = self._run.snapshot_map(rebuild)
             stats = nan_to_none(self.stats())  # again: with the coverage measured on ``grid``
-            saved_at = snapshots.write_snapshot(
-                self._storage.session_map_dir(self.id), grid, stats, with_quadtree=rebuild
-            )
-            self.snapshot_at = saved_at
-            self._storage.update_session(
-                self.id,
-                state=state,
-                finish_reason=reason,
-                steps=self.steps,
-                stats=stats,
-                error=error,
-                clear_error=error is None,
-                snapshot_at=saved_at,
-            )
-            return saved_at
+            return Capture(state, error, reason, self.steps, stats, grid, final=rebuild)
+
+    def _save_snapshot(self, capture: Capture) -> float:
+        """Write the files of ``capture`` and record them. The state and error are recorded
+        only if they are still the session's: otherwise what changed them (a resume, a stop,
+        the end of the run) has recorded its own."""
+        described: dict[str, Any] = {}
+        if self.state is capture.state and self.error == capture.error:
+            described = {"state": capture.state, "finish_reason": capture.finish_reason}
+        if capture.grid is None:
+            self._storage.update_session(self.id, steps=0, stats=capture.stats, **described)
+            return time.time()
+        if described:
+            described.update(error=capture.error, clear_error=capture.error is None)
+        saved_at = snapshots.write_snapshot(
+            self._storage.session_map_dir(self.id),
+            capture.grid,
+            capture.stats,
+            with_quadtree=capture.final,
+        )
+        self.snapshot_at = saved_at
+        self._storage.update_session(
+            self.id, steps=capture.steps, stats=capture.stats, snapshot_at=saved_at, **described
+        )
+        return saved_at
+
+    def _snapshot_later(self, *, final: bool) -> asyncio.Future[None]:
+        """Start a snapshot in a worker; returns a future done once it has read the run (the
+        engine may step again then), while its files are still being written.
+
+        ``final`` (pause, step, stop): the rebuilt map, waiting for a save still under way;
+        otherwise (periodic, while running) the live map, skipped if a save is under way."""
+        loop = asyncio.get_running_loop()
+        read: asyncio.Future[None] = loop.create_future()
+
+        def taken() -> None:
+            with contextlib.suppress(RuntimeError):  # the loop has closed
+                loop.call_soon_threadsafe(_resolve, read)
+
+        state, error = self.state, self.error
+
+        def job() -> float | None:
+            try:
+                return self._snapshots.run(
+                    lambda: self._read_snapshot(state, error, final),
+                    self._save_snapshot,
+                    taken=taken,
+                    wait=final,
+                )
+            finally:
+                self._snapshots.end()
+
+        self._snapshots.begin()
+        try:
+            saving = asyncio.ensure_future(self._in_worker(job))
+        except BaseException:
+            self._snapshots.end()
+            raise
+        self._snapshot_jobs.add(saving)
+        saving.add_done_callback(lambda done: self._snapshot_done(done, final))
+        if final:
+            self._final_read = read
+        return read
+
+    def _snapshot_done(self, saving: asyncio.Future[float | None], final: bool) -> None:
+        """A snapshot job ended: a periodic one that failed fails the run (the loop raises
+        it); a final one that failed is logged and said, as at the end of a run."""
+        self._snapshot_jobs.discard(saving)
+        if saving.cancelled() or saving.exception() is None:
+            return
+        error = saving.exception()
+        assert error is not None
+        if not final and self._task is not None:
+            self._periodic_failure = error
+            return
+        log.error("session %s: the map could not be saved", self.id, exc_info=error)
+        if final:
+            said = f"the final map could not be saved: {error}"
+            self.error = f"{self.error}; {said}" if self.error else said
+            self._storage.update_session(self.id, error=self.error)
+            self.view.set_status(self.state, self.stats())
+            self._notify()
+
+    async def _after_final_read(self) -> None:
+        """Wait until the last final snapshot begun has read the run: what the files hold
+        is the run as it was paused or stepped, not a step later."""
+        read = self._final_read
+        if read is not None:
+            await asyncio.shield(read)
+
+    @property
+    def saving_map(self) -> bool:
+        """Whether a snapshot begun is still writing its files (downloads wait for it)."""
+        return bool(self._snapshot_jobs)
+
+    async def map_files_ready(self) -> None:
+        """Wait until the snapshots begun so far have their files in place (or have failed):
+        a download after a pause or stop gets the map as it was then, not the one before."""
+        pending = list(self._snapshot_jobs)
+        if pending:
+            await asyncio.gather(*pending, return_exceptions=True)
+
+    async def _snapshots_saved(self) -> None:
+        """Wait until every snapshot begun has its files in place (or has failed)."""
+        while self._snapshot_jobs:
+            await asyncio.gather(*list(self._snapshot_jobs), return_exceptions=True)
 
     def teleop(self, command: str) -> None:
         """Queue a teleop command (forward/back/left/right or W/A/S/D); ``stop`` drops the queue.
@@ -277,10 +398,15 @@ class Session:
             self._notify()
 
     def close(self, reason: str = "the session was deleted") -> None:
-        """Release the link and the log; viewers are told the session is gone, and why."""
+        """Release the link and the log; viewers are told the session is gone, and why.
+
+        A snapshot being written is finished first; one still waiting for a worker is
+        dropped (at shutdown :meth:`wait_stopped` has waited for them all before)."""
         self.closed_reason = reason
         self.closed = True
+        self._snapshots.closed = True
         self._notify()
+        self._snapshots.wait_idle()
         with self._lock:
             self._run.close()
 
@@ -381,9 +507,17 @@ class Session:
         self.state = SessionState.PAUSED
         self.updated = time.time()
         await self._join()
-        self.view.set_status(self.state, self.stats())
-        await self._in_worker(self.write_snapshot)
+        self._record_state()
+        self._snapshot_later(final=True)  # the answer does not wait for the map files
         self._notify()
+
+    def _record_state(self) -> None:
+        """Show and store the state a control has put the session in; the snapshot that
+        follows records its files, steps and stats when they are in place."""
+        self.view.set_status(self.state, self.stats())
+        self._storage.update_session(
+            self.id, state=self.state, finish_reason=self._run.finish_reason, steps=self.steps
+        )
 
     async def step(self) -> None:
         async with self._control_lock:
@@ -395,9 +529,10 @@ class Session:
         if not self.state.can_start:
             raise ControlError(409, f"the session is {self.state}; reset it to step again")
         self.state = SessionState.PAUSED
+        await self._after_final_read()
         await self._in_worker(self.step_blocking)
-        self.view.set_status(self.state, self.stats())
-        await self._in_worker(self.write_snapshot)
+        self._record_state()
+        self._snapshot_later(final=True)
         self._notify()
 
     async def stop(self) -> None:
@@ -412,8 +547,8 @@ class Session:
         self._run.finish(FinishReason.STOPPED)
         self.updated = time.time()
         await self._join()
-        self.view.set_status(self.state, self.stats())
-        await self._in_worker(self.write_snapshot)
+        self._record_state()
+        self._snapshot_later(final=True)  # the answer does not wait for the map files
         self._notify()
 
     async def reset(self) -> None:
@@ -424,6 +559,7 @@ class Session:
         if self.state is SessionState.RUNNING:
             self.state = SessionState.PAUSED
             await self._join()
+        await self._snapshots_saved()  # the old run's files land before the new run begins
         await self._in_worker(self.reset_blocking)
         self._storage.update_session(self.id, state=SessionState.CREATED, steps=0, clear_error=True)
         self._notify()
@@ -440,10 +576,12 @@ class Session:
         return await asyncio.get_running_loop().run_in_executor(self._executor, function)
 
     async def wait_stopped(self) -> None:
-        """Wait until the run loop has ended (and, if it ended by itself, saved its snapshot)."""
+        """Wait until the run loop has ended and every snapshot begun (the final one of a
+        pause or stop among them) has its files in place."""
         task = self._task
         if task is not None:
             await asyncio.shield(task)
+        await self._snapshots_saved()
 
     async def _join(self) -> None:
         task, self._task = self._task, None
@@ -455,10 +593,14 @@ class Session:
     # ------------------------------------------------------------- the run loop
 
     async def _run_loop(self) -> None:
-        """Step while running, pacing by robot time / speed, snapshotting on schedule."""
-        last_saved = time.monotonic()
-        write_s = 0.0
+        """Step while running, pacing by robot time / speed, snapshotting on schedule.
+
+        A periodic snapshot is read between two steps and saved while the run goes on; it
+        is due every ``snapshot_interval_s``, or less often when reading it takes more than
+        SNAPSHOT_TIME_SHARE of the time, and waits while the one before is still saved."""
         try:
+            await self._after_final_read()  # the snapshot of the pause before reads first
+            snapshot_due = time.monotonic() + self.snapshot_interval_s
             while self.state is SessionState.RUNNING:
                 assert self._wake is not None
                 self._wake.clear()  # set again by pause/stop/reset, teleop and speed changes
@@ -468,13 +610,16 @@ class Session:
                 started = time.monotonic()
                 robot_dt = await self._in_worker(self.step_blocking)
                 self._notify()
+                self._raise_periodic_failure()
                 now = time.monotonic()
-                if self.state is SessionState.RUNNING and now - last_saved >= max(
-                    0.0, self.snapshot_interval_s - 2 * write_s - (now - started)
+                if (
+                    self.state is SessionState.RUNNING
+                    and now >= snapshot_due
+                    and not self._snapshots.saving
                 ):
-                    await self._in_worker(self.write_snapshot)
-                    write_s = time.monotonic() - now
-                    last_saved = time.monotonic()
+                    await self._snapshot_later(final=False)
+                    read_s = time.monotonic() - now
+                    snapshot_due = now + max(self.snapshot_interval_s, read_s / SNAPSHOT_TIME_SHARE)
                 if self.speed > 0 and robot_dt > 0:
                     await self._sleep(robot_dt / self.speed - (time.monotonic() - started))
                 else:
@@ -492,6 +637,12 @@ class Session:
                 log.exception("session %s: the map could not be saved after the failure", self.id)
         finally:
             self._notify()
+
+    def _raise_periodic_failure(self) -> None:
+        """A periodic snapshot saved in the background failed: the run fails with it."""
+        failure, self._periodic_failure = self._periodic_failure, None
+        if failure is not None:
+            raise failure
 
     async def _sleep(self, delay_s: float) -> None:
         """Wait for the pace, but wake at once on pause, stop or a speed change."""
@@ -516,3 +667,8 @@ class Session:
     async def _wait_for_wake(self) -> None:
         assert self._wake is not None
         await self._wake.wait()
+
+
+def _resolve(future: asyncio.Future[None]) -> None:
+    if not future.done():
+        future.set_result(None)

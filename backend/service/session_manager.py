@@ -280,23 +280,23 @@ class SessionManager:
     def get(self, session_id: str) -> Session | None:
         return self._live.get(session_id)
 
-    def record(self, session_id: str) -> tuple[SessionRecord, bool]:
-        """(record, live) for an id; ServiceError 404 if unknown."""
+    def record(self, session_id: str) -> tuple[SessionRecord, Session | None]:
+        """(record, the live session or None) for an id; ServiceError 404 if unknown."""
         session = self._live.get(session_id)
         if session is not None:
-            return session.record(), True
+            return session.record(), session
         record = self.storage.get_session(session_id)
         if record is None:
             raise ServiceError(
                 404, f"no session with id {session_id!r}; GET /api/sessions lists them"
             )
-        return record, False
+        return record, None
 
-    def list(self) -> list[tuple[SessionRecord, bool]]:
-        out = []
+    def list(self) -> list[tuple[SessionRecord, Session | None]]:
+        out: list[tuple[SessionRecord, Session | None]] = []
         for record in self.storage.list_sessions():
             session = self._live.get(record.id)
-            out.append((session.record(), True) if session is not None else (record, False))
+            out.append((session.record(), session) if session is not None else (record, None))
         return out
 
     def check_room_to_start(self) -> None:

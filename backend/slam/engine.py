@@ -63,6 +63,7 @@ from backend.slam.resampling import (
     systematic_resample,
 )
 from backend.slam.settings import SlamSettings
+from backend.slam.settled_free_space import SettledFreeSpace
 from backend.slam.trajectory import AncestryTrajectories
 from backend.slam.wall_directions import WallDirections, WallSegments, wall_segments
 
@@ -144,6 +145,7 @@ class SlamEngine:
         self._calls: list[Call] = []  # (t, processed step, odometry since it) per update call
         self._call_steps: list[int] = []  # the processed step of each call, for bisecting
         self._live = LiveMap(s.resolution_m, s.tile_size_cells)
+        self._settled_free = SettledFreeSpace(sensor, s)  # what settle_free_space drew last
         self._step = 0
         # The live map is the rebuilt one (settle_free_space, no update since).
         self._settled = False
@@ -361,9 +363,14 @@ class SlamEngine:
         return len(self._scans)
 
     def best_trajectory(self) -> np.ndarray:
-        """``(calls, 4)`` rows ``t, x, y, theta`` of the best particle's path, one per update call."""
+        """``(calls, 4)`` rows ``t, x, y, theta`` of the best particle's path, one per update call.
+
+        Without loop closure these are the rows the live map keeps up to date as the path
+        changes (the same ``compose`` of the same poses), so a long run is not read again."""
         if not self._calls:
             return np.zeros((0, 4))
+        if self._loop_closer is None:
+            return self._live.path_rows()
         path = self.final_path()
         rows = []
         for t, k, since in self._calls:
@@ -424,7 +431,9 @@ class SlamEngine:
         if self._scans:
             evidence = (self._hits, self._best_map_id())
             path = self._history.path(self._best)
-            self._free = free_layer_along(path, self._scans, self.sensor, self.settings, evidence)
+            # Exactly free_layer_along(path, scans, …), drawing again only what changed since
+            # the last settle (settled_free_space).
+            self._free = self._settled_free.update(path, self._scans, evidence)
             # In RBPF mode the best particle's hits lie along that path: the live map now is
             # the rebuilt one, and best_map(rebuild=True) need not build it again.
             self._settled = True

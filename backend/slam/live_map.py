@@ -16,10 +16,10 @@ import numpy as np
 
 from backend.slam.occupancy_mapping import display_bytes
 from backend.slam.pose import Pose, compose
-from backend.slam.tile_map import TiledMaps, unpack_tile_keys
+from backend.slam.tile_map import TiledMaps
 from backend.slam.trajectory import AncestryTrajectories
 
-_NOTHING = np.zeros(0, dtype=np.int64)
+_ABSENT = -1  # the signature of a tile that is not there (TiledMaps.signature_grid)
 _NEVER_SENT = -2  # a signature no tile has: the tile is sent again
 
 
@@ -54,39 +54,44 @@ class LiveMap:
     def __init__(self, resolution_m: float, tile_size_cells: int) -> None:
         self.resolution_m = resolution_m
         self.tile_size_cells = tile_size_cells
-        # Tile keys and the hits' and free layer's signatures of the tiles last sent.
-        self._sent_keys = _NOTHING
-        self._sent_hits = _NOTHING
-        self._sent_free = _NOTHING
+        # The hits' and the free layer's signatures of the tiles last sent, as grids over tile
+        # coordinates from _sent_origin (tx, ty); -1 where the tile was not there.
+        self._sent_origin = (0, 0)
+        self._sent_hits = np.zeros((0, 0), dtype=np.int64)
+        self._sent_free = np.zeros((0, 0), dtype=np.int64)
         self._path: list[int] = []  # particle index per processed step of the path last sent
+        self._rows = np.zeros((0, 4), dtype=np.float64)  # the path's rows as last sent (capacity)
+        self._row_count = 0
 
     # ------------------------------------------------------------------- tiles
 
     def changed_tiles(self, hits: TiledMaps, hit_id: int, free: TiledMaps) -> list[ChangedTile]:
-        """Tiles of the live map whose content differs from what the last call sent.
+        """Tiles of the live map whose content differs from what the last call sent, in
+        ascending (tx, ty).
 
         A tile's content is identified by (slot, version) in the hit tiles and in
         the free layer, so a switch of the best particle costs a comparison of
-        integer arrays and sends exactly the tiles in which the two maps differ.
+        integer grids and sends exactly the tiles in which the two maps differ; a tile
+        sent before that neither holds any more is sent again, as unknown.
         """
-        hit_keys, hit_sigs = hits.tile_signatures(hit_id)
-        free_keys, free_sigs = free.tile_signatures(0)
-        keys = np.union1d(hit_keys, free_keys)
-        hit_now = np.full(keys.size, -1, dtype=np.int64)
-        hit_now[np.searchsorted(keys, hit_keys)] = hit_sigs
-        free_now = np.full(keys.size, -1, dtype=np.int64)
-        free_now[np.searchsorted(keys, free_keys)] = free_sigs
-        sent_keys = self._sent_keys
-        at = np.minimum(np.searchsorted(sent_keys, keys), max(sent_keys.size - 1, 0))
-        if sent_keys.size:
-            known = sent_keys[at] == keys
-            same = known & (self._sent_hits[at] == hit_now) & (self._sent_free[at] == free_now)
-        else:
-            same = np.zeros(keys.size, dtype=bool)
-        gone = np.setdiff1d(sent_keys, keys, assume_unique=True)  # now unknown
-        self._sent_keys, self._sent_hits, self._sent_free = keys, hit_now, free_now
-        changed = np.union1d(keys[~same], gone)
-        tx, ty = unpack_tile_keys(changed)
+        hits_at = hits.signature_grid(hit_id)
+        free_at = free.signature_grid(0)
+        sent_at = (*self._sent_origin, self._sent_hits)
+        grids = [g for g in (hits_at, free_at, sent_at) if g[2].size]
+        if not grids:
+            return []
+        tx0 = min(g[0] for g in grids)
+        ty0 = min(g[1] for g in grids)
+        width = max(g[0] + g[2].shape[1] for g in grids) - tx0
+        height = max(g[1] + g[2].shape[0] for g in grids) - ty0
+        now_hits = _placed(hits_at, tx0, ty0, height, width)
+        now_free = _placed(free_at, tx0, ty0, height, width)
+        sent_hits = _placed(sent_at, tx0, ty0, height, width)
+        sent_free = _placed((*self._sent_origin, self._sent_free), tx0, ty0, height, width)
+        self._sent_origin, self._sent_hits, self._sent_free = (tx0, ty0), now_hits, now_free
+        rows, cols = np.nonzero((now_hits != sent_hits) | (now_free != sent_free))
+        order = np.lexsort((rows, cols))  # ascending tx, then ty
+        tx, ty = cols[order] + tx0, rows[order] + ty0
         return self._render(hits, hit_id, free, list(zip(tx.tolist(), ty.tolist(), strict=True)))
 
     def all_tiles(self, hits: TiledMaps, hit_id: int, free: TiledMaps) -> list[ChangedTile]:
@@ -98,8 +103,9 @@ class LiveMap:
         """Send every tile the viewers have again on the next call: the free layer was
         replaced, and a new layer numbers its tiles afresh, so signatures say nothing (a
         tile only the old free space knew becomes unknown)."""
-        never = np.full(self._sent_keys.size, _NEVER_SENT, dtype=np.int64)
-        self._sent_hits, self._sent_free = never, never
+        sent = (self._sent_hits != _ABSENT) | (self._sent_free != _ABSENT)
+        self._sent_hits = np.where(sent, _NEVER_SENT, _ABSENT)
+        self._sent_free = self._sent_hits.copy()
 
     def _render(
         self, hits: TiledMaps, hit_id: int, free: TiledMaps, keys: list[tuple[int, int]]
@@ -142,4 +148,32 @@ class LiveMap:
         for t, k, since in calls[first_call:]:
             pose = compose(Pose(*poses[k - base]), since)
             rows.append((t, pose.x, pose.y, pose.theta))
-        return first_call, np.array(rows, dtype=np.float64).reshape(-1, 4)
+        revised = np.array(rows, dtype=np.float64).reshape(-1, 4)
+        self._keep_rows(first_call, revised)
+        return first_call, revised
+
+    def _keep_rows(self, first_call: int, revised: np.ndarray) -> None:
+        """Remember the rows sent, so that the whole path is at hand without reading it again."""
+        end = first_call + revised.shape[0]
+        if end > self._rows.shape[0]:
+            grown = np.empty((max(end, 2 * self._rows.shape[0], 256), 4), dtype=np.float64)
+            grown[:first_call] = self._rows[:first_call]
+            self._rows = grown
+        self._rows[first_call:end] = revised
+        self._row_count = end
+
+    def path_rows(self) -> np.ndarray:
+        """Rows t, x, y, theta of the best particle's path as last sent, one per update call:
+        what ``compose(path[k], since)`` gives for every call, kept up to date as a tail."""
+        return self._rows[: self._row_count].copy()
+
+
+def _placed(
+    at: tuple[int, int, np.ndarray], tx0: int, ty0: int, height: int, width: int
+) -> np.ndarray:
+    """The signature grid ``at = (tx, ty, grid)`` within the box from (tx0, ty0)."""
+    tx, ty, grid = at
+    out = np.full((height, width), _ABSENT, dtype=np.int64)
+    r, c = ty - ty0, tx - tx0
+    out[r : r + grid.shape[0], c : c + grid.shape[1]] = grid
+    return out

@@ -13,8 +13,9 @@ import numpy as np
 
 from backend.slam.geometry import SensorGeometry
 from backend.slam.grid_map import OccupancyGrid
-from backend.slam.occupancy_mapping import free_cells, integrate_hits
+from backend.slam.occupancy_mapping import integrate_hits
 from backend.slam.settings import SlamSettings
+from backend.slam.settled_free_space import SettledFreeSpace
 from backend.slam.tile_map import TiledMaps
 
 
@@ -37,13 +38,12 @@ def free_layer_along(
     evidence: tuple[TiledMaps, int],
 ) -> TiledMaps:
     """Free space of every scan from its pose of ``path``, each beam checked for blocking
-    against the hits of ``evidence`` (maps, map id)."""
-    mapper = settings.inverse_sensor_model()
-    free = settings.free_layer()
-    for pose, ranges in zip(path, scans, strict=True):
-        fx, fy = free_cells(pose, ranges, sensor, settings.resolution_m, mapper, evidence=evidence)
-        free.add(np.array(0), fx, fy, mapper.log_odds_miss, cells_unique=True)
-    return free
+    against the hits of ``evidence`` (maps, map id): what drawing each scan's
+    ``free_cells`` into an empty layer in path order gives, with the rays of many scans
+    traced at once (``settled_free_space``)."""
+    if len(path) != len(scans):
+        raise ValueError(f"{len(path)} poses for {len(scans)} scans")
+    return SettledFreeSpace(sensor, settings).update(path, scans, evidence)
 
 
 def dense_grid(

@@ -119,17 +119,18 @@ def integrate_hits(
     ix, iy = maps.cell_of(ex, ey)
     ids = np.broadcast_to(np.asarray(map_ids, dtype=np.int64)[:, None], ix.shape)
     # One hit per cell and scan: many laser beams ending in one cell are one observation.
-    m, cx, cy = _unique_cells(ids.ravel(), ix.ravel(), iy.ravel())
+    m, cx, cy = unique_cells(ids.ravel(), ix.ravel(), iy.ravel())
     maps.add(m, cx, cy, model.log_odds_hit, cells_unique=True)
 
 
 _CELL_BIAS = 1 << 20  # cell indices within ±2**20 (10 km at 1 cm) pack into 21 bits each
 
 
-def _unique_cells(
+def unique_cells(
     ids: np.ndarray, ix: np.ndarray, iy: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Distinct (map, ix, iy) triples, via one packed int64 key (much faster than unique rows)."""
+    """Distinct (id, ix, iy) triples (id: a map, or a scan; below 2**21), via one packed int64
+    key (much faster than unique rows)."""
     key = (ids << 42) | ((ix + _CELL_BIAS) << 21) | (iy + _CELL_BIAS)
     key = sorted_unique(key)
     mask = (1 << 21) - 1
@@ -153,6 +154,69 @@ def redundant_beam_stride(sensor: SensorGeometry, resolution_m: float, reach_m: 
     return max(1, int(resolution_m / (reach_m * spacing)))
 
 
+def free_rays(
+    pose: np.ndarray,
+    ranges_m: np.ndarray,
+    sensor: SensorGeometry,
+    model: InverseSensorModel,
+    beam_stride: int = 1,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The free-space rays of one scan from ``pose`` (3,): ``(beams, x0, y0, x1, y1)``, the
+    index of each beam that clears space and its segment from the sensor to where it stops.
+
+    Returned beams clear up to their end; beams without a return clear up to the sensor's
+    range (capped by ``model.free_range_m``). ``beam_stride = k`` keeps every k-th beam.
+    """
+    ranges = np.asarray(ranges_m, dtype=np.float64)
+    hit = returned_beams(ranges, sensor)
+    no_return = np.isnan(ranges) | (np.nan_to_num(ranges, nan=0.0) >= sensor.max_range_m)
+    length = np.where(hit, ranges, np.where(no_return, sensor.max_range_m, 0.0))
+    if model.free_range_m is not None:
+        length = np.minimum(length, model.free_range_m)
+    use = length > 0
+    if beam_stride > 1:
+        use[np.arange(use.size) % beam_stride != 0] = False
+    beams = np.flatnonzero(use)
+    if beams.size == 0:
+        nothing = np.zeros(0, dtype=np.float64)
+        return beams, nothing, nothing, nothing, nothing
+    poses = np.asarray(pose, dtype=np.float64).reshape(1, 3)
+    angles = np.asarray(sensor.beam_angles_rad)[use]
+    ex, ey = beam_endpoints(poses, sensor, length[use], angles)
+    sx, sy = sensor_origins(poses, sensor)
+    n = beams.size
+    return beams, np.repeat(sx, n), np.repeat(sy, n), ex[0], ey[0]
+
+
+def ray_cells(
+    x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray, resolution_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(ray, ix, iy, clears)``: every cell each ray passes through (:func:`traverse_cells`),
+    and whether the ray clears it: not its end cell, which is the hit of a returned beam
+    and only partly seen on a clipped one."""
+    seg, ix, iy = traverse_cells(x0, y0, x1, y1, resolution_m)
+    end_ix = np.floor(x1 / resolution_m).astype(np.int64)
+    end_iy = np.floor(y1 / resolution_m).astype(np.int64)
+    clears = ~((ix == end_ix[seg]) & (iy == end_iy[seg]))
+    return seg, ix, iy, clears
+
+
+def blocked_rays(
+    seg: np.ndarray, level: np.ndarray, ray_count: int, model: InverseSensorModel
+) -> np.ndarray:
+    """Which of ``ray_count`` rays went through a wall: a cell at or above
+    ``blocking_log_odds`` (``level``, per cell of :func:`ray_cells`) before the last
+    ``guard_cells`` of the ray. ``seg`` must be ascending, as :func:`ray_cells` gives it."""
+    cells_per_ray = np.bincount(seg, minlength=ray_count)
+    first_cell = np.cumsum(cells_per_ray) - cells_per_ray  # where each ray's cells begin
+    position = np.arange(seg.size) - first_cell[seg]  # index of the cell along its ray
+    from_end = cells_per_ray[seg] - 1 - position
+    blocking = (level >= model.blocking_log_odds) & (from_end > model.guard_cells)
+    blocked = np.zeros(ray_count, dtype=bool)
+    blocked[seg[blocking]] = True
+    return blocked
+
+
 def free_cells(
     pose: np.ndarray,
     ranges_m: np.ndarray,
@@ -165,49 +229,24 @@ def free_cells(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Cells that one scan from ``pose`` (3,) observes as free, each once.
 
-    Returned beams clear the cells before their end cell; beams without a
-    return clear up to the sensor's range (capped by ``model.free_range_m``).
-    With ``evidence = (maps, map_id)`` (plus, optionally, a free layer
-    ``evidence_offset`` whose map 0 is added), beams whose path crosses a cell
-    at or above ``blocking_log_odds`` before the last ``guard_cells`` clear nothing.
-    ``beam_stride = k`` traces only every k-th beam (see :func:`redundant_beam_stride`).
+    Returned beams clear the cells before their end cell; beams without a return clear up
+    to the sensor's range (see :func:`free_rays`). With ``evidence = (maps, map_id)``
+    (plus, optionally, a free layer ``evidence_offset`` whose map 0 is added), beams whose
+    path crosses a cell at or above ``blocking_log_odds`` before the last ``guard_cells``
+    clear nothing. ``beam_stride = k`` traces only every k-th beam
+    (see :func:`redundant_beam_stride`).
     """
-    ranges = np.asarray(ranges_m, dtype=np.float64)
-    hit = returned_beams(ranges, sensor)
-    no_return = np.isnan(ranges) | (np.nan_to_num(ranges, nan=0.0) >= sensor.max_range_m)
-    length = np.where(hit, ranges, np.where(no_return, sensor.max_range_m, 0.0))
-    if model.free_range_m is not None:
-        length = np.minimum(length, model.free_range_m)
-    use = length > 0
-    if beam_stride > 1:
-        use[np.arange(use.size) % beam_stride != 0] = False
-    if not use.any():
+    beams, sx, sy, ex, ey = free_rays(pose, ranges_m, sensor, model, beam_stride)
+    if beams.size == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    poses = np.asarray(pose, dtype=np.float64).reshape(1, 3)
-    angles = np.asarray(sensor.beam_angles_rad)[use]
-    ex, ey = beam_endpoints(poses, sensor, length[use], angles)
-    sx, sy = sensor_origins(poses, sensor)
-    n = int(use.sum())
-    seg, ix, iy = traverse_cells(np.repeat(sx, n), np.repeat(sy, n), ex[0], ey[0], resolution_m)
-    # Drop the end cell of returned beams (it is the hit) and of clipped beams (it is partly seen).
-    end_ix = np.floor(ex[0] / resolution_m).astype(np.int64)
-    end_iy = np.floor(ey[0] / resolution_m).astype(np.int64)
-    keep = ~((ix == end_ix[seg]) & (iy == end_iy[seg]))
+    seg, ix, iy, keep = ray_cells(sx, sy, ex, ey, resolution_m)
     if evidence is not None:
         maps, map_id = evidence
         level = maps.lookup(np.array(map_id), ix, iy)
         if evidence_offset is not None:
             level = level + evidence_offset.lookup(np.array(0), ix, iy)
-        # Cells counted from the beam's end: blocking only counts before the guard zone.
-        position = np.arange(seg.size) - np.searchsorted(
-            seg, seg
-        )  # index of the cell along its beam
-        cells_per_beam = np.bincount(seg, minlength=n)
-        from_end = cells_per_beam[seg] - 1 - position
-        blocking = (level >= model.blocking_log_odds) & (from_end > model.guard_cells)
-        blocked_beams = sorted_unique(seg[blocking])
-        keep &= ~np.isin(seg, blocked_beams)
-    _, cx, cy = _unique_cells(np.zeros(int(keep.sum()), dtype=np.int64), ix[keep], iy[keep])
+        keep &= ~blocked_rays(seg, level, beams.size, model)[seg]
+    _, cx, cy = unique_cells(np.zeros(int(keep.sum()), dtype=np.int64), ix[keep], iy[keep])
     return cx, cy
 
 

@@ -98,6 +98,11 @@ class TiledMaps:
         # need to look only here, so their cost follows the mapped area, not the root's.
         self._used_rows = slice(0, 0)
         self._used_cols = slice(0, 0)
+        # The tiles [ty - ty0, tx - tx0] where maps may hold different slots: everywhere else
+        # every map references the same tile, which resampling leaves as it is. Maps diverge
+        # only where they were written since their lineages last met (near the robot), so
+        # resampling looks at those tiles only.
+        self._differ = np.zeros((1, 1), dtype=bool)
         # The pool of tiles; slot 0 is the unknown tile and is never written.
         self._pool = np.zeros((8, tile_size_cells, tile_size_cells), dtype=np.float32)
         self._refcount = np.zeros(8, dtype=np.int64)
@@ -128,6 +133,11 @@ class TiledMaps:
         iy = np.floor(np.asarray(y_m) / self.resolution_m).astype(np.int64)
         return ix, iy
 
+    def cover(self, tx_min: int, ty_min: int, tx_max: int, ty_max: int) -> None:
+        """Grow the root as a write into tiles ``tx_min … tx_max`` x ``ty_min … ty_max``
+        would (see :meth:`add`), without writing."""
+        self._grow_to(tx_min, ty_min, tx_max, ty_max)
+
     def _grow_to(self, tx_min: int, ty_min: int, tx_max: int, ty_max: int) -> None:
         """Double the root towards the given tiles until it contains them (all maps alike)."""
         while True:
@@ -141,6 +151,9 @@ class TiledMaps:
             grown = np.zeros((self.map_count, 2 * side, 2 * side), dtype=np.int32)
             grown[:, shift_y : shift_y + side, shift_x : shift_x + side] = self._index
             self._index = grown
+            differ = np.zeros((2 * side, 2 * side), dtype=bool)
+            differ[shift_y : shift_y + side, shift_x : shift_x + side] = self._differ
+            self._differ = differ
             self._origin_tile -= (shift_x, shift_y)
             rows, cols = self._used_rows, self._used_cols
             self._used_rows = slice(rows.start + shift_y, rows.stop + shift_y)
@@ -208,6 +221,8 @@ class TiledMaps:
         u_map, rest = np.divmod(unique_keys, side * side)
         u_r, u_c = np.divmod(rest, side)
         self._mark_used(u_r, u_c)
+        if self.map_count > 1:
+            self._differ[u_r, u_c] = True  # a write may give one map a tile of its own
         slots = self._index[u_map, u_r, u_c].astype(np.int64)
         must_copy = (slots == UNKNOWN_SLOT) | (self._refcount[slots] > 1)
         if must_copy.any():
@@ -263,25 +278,62 @@ class TiledMaps:
         self._free_slots[self._free_count : end] = slots
         self._free_count = end
 
+    def set_tiles(self, map_id: int, tx: np.ndarray, ty: np.ndarray, cells: np.ndarray) -> None:
+        """Write whole tiles ``cells`` ``(K, size, size)`` (rows up) at ``(tx, ty)`` of one map
+        that has none of them yet: one copy per tile instead of one write per cell. The
+        root must already contain them (:meth:`cover`)."""
+        tx, ty = np.asarray(tx, dtype=np.int64), np.asarray(ty, dtype=np.int64)
+        if tx.size == 0:
+            return
+        r = ty - self._origin_tile[1]
+        c = tx - self._origin_tile[0]
+        side = self._side
+        if r.min() < 0 or c.min() < 0 or r.max() >= side or c.max() >= side:
+            raise ValueError("set_tiles writes only inside the root; cover() the tiles first")
+        if np.any(self._index[map_id, r, c] != UNKNOWN_SLOT):
+            raise ValueError("set_tiles writes only tiles the map does not have yet")
+        self._mark_used(r, c)
+        if self.map_count > 1:
+            self._differ[r, c] = True
+        slots = self._allocate(tx.size)
+        self._pool[slots] = np.clip(cells, self.log_odds_min, self.log_odds_max)
+        self._refcount[slots] = 1
+        self._version[slots] += 1
+        self._index[map_id, r, c] = slots
+
     # --------------------------------------------------------------- resampling
 
     def reorder(self, parents: np.ndarray) -> None:
-        """Make map ``i`` a reference copy of map ``parents[i]`` (resampling); no cell is copied."""
-        rows, cols = self._used_rows, self._used_cols
-        self._index[:, rows, cols] = self._index[np.asarray(parents), rows, cols]
-        self._recount()
+        """Make map ``i`` a reference copy of map ``parents[i]`` (resampling); no cell is copied.
+
+        Only the tiles where maps differ move; reference counts change by what moved."""
+        used_rows, used_cols = self._used_rows, self._used_cols
+        rows, cols = np.nonzero(self._differ[used_rows, used_cols])
+        if rows.size == 0:
+            return  # every map holds the same tiles
+        rows, cols = rows + used_rows.start, cols + used_cols.start
+        before = self._index[:, rows, cols]
+        after = before[np.asarray(parents)]
+        self._index[:, rows, cols] = after
+        self._recount(before, after)
+        same = np.all(after == after[:1], axis=0)
+        self._differ[rows[same], cols[same]] = False
 
     def share(self, source: int) -> None:
         """Make every map a reference copy of map ``source`` (the first scan, before particles differ)."""
         self.reorder(np.full(self.map_count, source, dtype=np.int64))
 
-    def _recount(self) -> None:
-        used = self._index[:, self._used_rows, self._used_cols]
-        counts = np.bincount(used.ravel(), minlength=self._pool.shape[0])
-        counts[UNKNOWN_SLOT] = 0
-        released = np.flatnonzero((self._refcount > 0) & (counts == 0))
-        self._refcount = counts.astype(np.int64)
-        self._release(released)
+    def _recount(self, before: np.ndarray, after: np.ndarray) -> None:
+        """Reference counts after the slots ``before`` were replaced by ``after``; the tiles
+        no map references any more go back to the pool."""
+        size = self._pool.shape[0]
+        change = np.bincount(after.ravel(), minlength=size) - np.bincount(
+            before.ravel(), minlength=size
+        )
+        change[UNKNOWN_SLOT] = 0
+        changed = np.flatnonzero(change)
+        self._refcount[changed] += change[changed]
+        self._release(changed[self._refcount[changed] == 0])
 
     # --------------------------------------------------------- whole-map access
 
@@ -315,12 +367,36 @@ class TiledMaps:
         order = np.argsort(keys)
         return keys[order], ((slots << 32) | self._version[slots])[order]
 
+    def signature_grid(self, map_id: int) -> tuple[int, int, np.ndarray]:
+        """:meth:`tile_signatures` as a grid over the written part of the index: ``(tx0, ty0,
+        grid)`` with ``grid[ty - ty0, tx - tx0]`` the signature, -1 where unobserved; cheaper
+        to compare at every step than sorted keys."""
+        rows, cols = self._used_rows, self._used_cols
+        slots = self._index[map_id, rows, cols].astype(np.int64)
+        grid = np.where(slots != UNKNOWN_SLOT, (slots << 32) | self._version[slots], -1)
+        return int(self._origin_tile[0]) + cols.start, int(self._origin_tile[1]) + rows.start, grid
+
     def _observed(self, map_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Root-relative rows, columns and slots of one map's observed tiles (row-major)."""
         used = self._index[map_id, self._used_rows, self._used_cols]
         rows, cols = np.nonzero(used)
         slots = used[rows, cols]
         return rows + self._used_rows.start, cols + self._used_cols.start, slots
+
+    def tile_cells(self, map_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(tx, ty, cells)`` of one map's observed tiles; ``cells`` ``(K, size, size)`` is a
+        copy, rows up."""
+        rows, cols, slots = self._observed(map_id)
+        tx = cols.astype(np.int64) + int(self._origin_tile[0])
+        ty = rows.astype(np.int64) + int(self._origin_tile[1])
+        return tx, ty, self._pool[slots]
+
+    def tiles_at(self, map_id: int, tx: np.ndarray, ty: np.ndarray) -> np.ndarray:
+        """Copies ``(K, size, size)`` (rows up) of one map's tiles at ``(tx, ty)``, all zeros
+        where unobserved."""
+        tx, ty = np.asarray(tx, dtype=np.int64), np.asarray(ty, dtype=np.int64)
+        slots = self._slots_at(np.full(tx.shape, map_id, dtype=np.int64), tx, ty)
+        return self._pool[slots]
 
     def tile(self, map_id: int, tx: int, ty: int) -> np.ndarray:
         """A read-only view of one tile (rows up), all zeros if unobserved."""
@@ -342,8 +418,17 @@ class TiledMaps:
         return min(txs) * t, min(tys) * t, (max(txs) + 1) * t, (max(tys) + 1) * t
 
     def dense(self, map_id: int, bounds: tuple[int, int, int, int]) -> np.ndarray:
-        """Log-odds over cells ``bounds = (ix_min, iy_min, ix_end, iy_end)``, rows up."""
+        """Log-odds over cells ``bounds = (ix_min, iy_min, ix_end, iy_end)``, rows up.
+
+        Bounds on tile edges (as :meth:`cell_bounds` gives them) are copied tile by tile
+        rather than looked up cell by cell: the same values, several times faster."""
         ix0, iy0, ix1, iy1 = bounds
+        size = self.tile_size_cells
+        if ix1 > ix0 and iy1 > iy0 and not any(b % size for b in bounds):
+            ty, tx = np.mgrid[iy0 // size : iy1 // size, ix0 // size : ix1 // size]
+            slots = self._slots_at(np.full(tx.size, map_id, dtype=np.int64), tx.ravel(), ty.ravel())
+            tiles = self._pool[slots].reshape(*tx.shape, size, size)
+            return tiles.transpose(0, 2, 1, 3).reshape(iy1 - iy0, ix1 - ix0)
         iy, ix = np.mgrid[iy0:iy1, ix0:ix1]
         return self.lookup(np.array(map_id), ix, iy)
 

@@ -57,6 +57,8 @@ export interface SessionInfo {
   error: string | null;
   live: boolean;
   snapshot_at: number | null;
+  /** A snapshot is still writing its files (after a pause, step or stop); downloads wait for it. */
+  saving_map: boolean;
   websocket_url: string;
   downloads: Record<string, string>;
 }

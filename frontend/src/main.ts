@@ -93,9 +93,8 @@ class Dashboard {
   private shownSeq = -2;
   private shownState: ShownState | null = null;
   private pollTimer: number | null = null;
-  /** After a pause or the end: the snapshot time to see replaced (undefined: not waiting). */
-  private finalBaseline: number | null | undefined = undefined;
-  private finalPolls = 0;
+  /** After a pause or the end: waiting for the final snapshot's files (`saving_map`). */
+  private awaitingFinalMap = false;
   private busy = false;
   /** The "Go to" tool: a tap on the map picks the robot's goal. */
   private goToOn = false;
@@ -465,7 +464,7 @@ class Dashboard {
     this.onLink({ kind: "idle" });
     if (this.pollTimer !== null) window.clearTimeout(this.pollTimer);
     this.pollTimer = null;
-    this.finalBaseline = undefined;
+    this.awaitingFinalMap = false;
   }
 
   private onFrame(frame: Frame): void {
@@ -500,10 +499,8 @@ class Dashboard {
       if (this.session?.id !== id) return;
       this.session = info;
       // after a pause or the end, the final snapshot (all files) replaces the running one
-      this.finalPolls += 1;
-      const pending =
-        this.finalBaseline !== undefined && info.snapshot_at === this.finalBaseline && this.finalPolls < 30;
-      if (!pending) this.finalBaseline = undefined;
+      const pending = this.awaitingFinalMap && info.saving_map;
+      if (!pending) this.awaitingFinalMap = false;
       const final = info.state !== "running" && !pending;
       updateDownloads(this.downloads, id, info.snapshot_at !== null, final);
       byId("downloads-hint").hidden = info.snapshot_at !== null;
@@ -512,7 +509,7 @@ class Dashboard {
     } catch {
       again = true; // the connection indicator already says when the server is gone
     }
-    if (again && this.session?.id === id) this.schedulePoll(this.finalBaseline !== undefined ? 500 : SESSION_POLL_MS);
+    if (again && this.session?.id === id) this.schedulePoll(this.awaitingFinalMap ? 500 : SESSION_POLL_MS);
   }
 
   private afterDraw(): void {
@@ -530,9 +527,8 @@ class Dashboard {
       this.badge.dataset["state"] = model.state;
       this.updateButtons();
       if (isHalted(model.state) && this.session !== null) {
-        // the final snapshot is written when the run pauses or ends: wait for a newer one
-        this.finalBaseline = this.session.snapshot_at;
-        this.finalPolls = 0;
+        // the final snapshot is written when the run pauses or ends: wait until its files are in
+        this.awaitingFinalMap = true;
         updateDownloads(this.downloads, this.session.id, this.session.snapshot_at !== null, false);
         this.schedulePoll(300);
       }

@@ -238,7 +238,7 @@ def test_ended_sessions_leave_memory_beyond_the_limit_but_stay_listed(tmp_path: 
     assert manager.get(first.id) is None and first.closed
     assert manager.get(second.id) is second and manager.get(third.id) is third
     record, live = manager.record(first.id)
-    assert (record.state, record.steps, live) == ("finished", 1, False)
+    assert (record.state, record.steps, live) == ("finished", 1, None)
     assert (storage.session_map_dir(first.id) / "map.pgm").is_file()
 
 

@@ -154,3 +154,68 @@ def test_tile_keys_round_trip_and_sort_like_tuples() -> None:
     assert list(zip(tx.tolist(), ty.tolist(), strict=True)) == pairs
     order = np.argsort(keys)
     assert [pairs[i] for i in order] == sorted(pairs)
+
+
+def test_dense_on_tile_edges_copies_tiles_with_the_values_a_lookup_reads() -> None:
+    rng = np.random.default_rng(3)
+    maps = TiledMaps(2, 0.01, 8)
+    ix, iy = rng.integers(-40, 40, 300), rng.integers(-30, 50, 300)
+    maps.add(np.array(1), ix, iy, rng.normal(size=300).astype(np.float32))
+    for bounds in (maps.cell_bounds(1), (-48, -32, 48, 56), (-45, -30, 41, 51)):
+        assert bounds is not None
+        x0, y0, x1, y1 = bounds
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        np.testing.assert_array_equal(maps.dense(1, bounds), maps.lookup(np.array(1), xx, yy))
+
+
+def test_set_tiles_writes_whole_tiles_into_a_covered_root() -> None:
+    maps = TiledMaps(1, 0.01, 4, log_odds_min=-2.0, log_odds_max=0.0)
+    maps.cover(-3, 1, 2, 5)
+    cells = -np.arange(2 * 16, dtype=np.float32).reshape(2, 4, 4) / 10
+    maps.set_tiles(0, np.array([-3, 2]), np.array([5, 1]), cells)
+    np.testing.assert_array_equal(maps.tile(0, -3, 5), cells[0])
+    np.testing.assert_array_equal(maps.tile(0, 2, 1), np.maximum(cells[1], -2.0))  # clamped
+    np.testing.assert_array_equal(maps.tiles_at(0, np.array([2, 0]), np.array([1, 0]))[1], 0.0)
+    assert set(maps.tiles_of(0)) == {(-3, 5), (2, 1)}
+    with pytest.raises(ValueError):
+        maps.set_tiles(0, np.array([2]), np.array([1]), cells[:1])  # already written
+    with pytest.raises(ValueError):
+        maps.set_tiles(0, np.array([400]), np.array([1]), cells[:1])  # outside the root
+
+
+class EveryTileResampled(TiledMaps):
+    """Resampling as defined: copy every written tile, count every reference again."""
+
+    def reorder(self, parents: np.ndarray) -> None:
+        rows, cols = self._used_rows, self._used_cols
+        self._index[:, rows, cols] = self._index[np.asarray(parents), rows, cols]
+        counts = np.bincount(self._index[:, rows, cols].ravel(), minlength=self._pool.shape[0])
+        counts[0] = 0
+        released = np.flatnonzero((self._refcount > 0) & (counts == 0))
+        self._refcount = counts.astype(np.int64)
+        self._release(released)
+
+
+def test_resampling_only_where_maps_differ_is_resampling_every_tile() -> None:
+    """Writes near a moving 'robot' into every map, resampling in between: the index, the
+    reference counts and the order of free slots (so every later slot) stay the same."""
+    rng = np.random.default_rng(11)
+    fast, full = TiledMaps(6, 0.01, 4), EveryTileResampled(6, 0.01, 4)
+    centre = np.zeros(2)
+    for step in range(300):
+        centre += rng.normal(scale=3.0, size=2)
+        ids = np.repeat(np.arange(6), 5)
+        ix = (centre[0] + rng.normal(scale=4.0, size=ids.size)).astype(np.int64)
+        iy = (centre[1] + rng.normal(scale=4.0, size=ids.size)).astype(np.int64)
+        for maps in (fast, full):
+            maps.add(ids, ix, iy, 0.5)
+        if step % 3 != 2:
+            parents = np.sort(rng.integers(0, 6, 6)) if step % 5 else np.full(6, step % 6)
+            fast.reorder(parents)
+            full.reorder(parents)
+        np.testing.assert_array_equal(fast._index, full._index)
+        np.testing.assert_array_equal(fast._refcount, full._refcount)
+        count = fast._free_count
+        assert count == full._free_count
+        np.testing.assert_array_equal(fast._free_slots[:count], full._free_slots[:count])
+    assert not fast._differ.all()  # most of the map is shared by every map again

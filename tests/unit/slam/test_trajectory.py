@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from backend.slam.trajectory import AncestryTrajectories
+from backend.slam.trajectory import BLOCK_STEPS, AncestryTrajectories
 
 
 def test_path_follows_parents_back() -> None:
@@ -51,3 +51,22 @@ def test_revise_with_the_same_particle_and_no_new_step_changes_nothing() -> None
     assert history.revise(1, indices) == 2 and indices == [2, 1]  # nothing changed: past the end
     assert history.revise(0, indices) == 1 and indices == [2, 0]  # 0 and 1 share step 0
     assert history.revise(2, indices) == 0 and indices == [0, 2]  # particle 2 descends from 0
+
+
+def test_paths_longer_than_a_block_of_steps_read_the_same_after_every_switch() -> None:
+    rng = np.random.default_rng(8)
+    history = AncestryTrajectories()
+    n = 4
+    walked: list[np.ndarray] = []  # every particle's path, kept by hand
+    for step in range(2 * BLOCK_STEPS + 37):
+        parents = None if step == 0 or rng.random() < 0.3 else rng.integers(0, n, n)
+        poses = rng.normal(size=(n, 3))
+        history.append(poses, parents)
+        before = [w.copy() for w in walked] if walked else [np.zeros((0, 3))] * n
+        walked = [
+            np.vstack([before[i if parents is None else int(parents[i])], poses[i]])
+            for i in range(n)
+        ]
+        if step % 211 == 0 or step > 2 * BLOCK_STEPS:
+            particle = int(rng.integers(0, n))
+            np.testing.assert_array_equal(history.path(particle), walked[particle])
