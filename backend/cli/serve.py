@@ -6,6 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
+from backend.service.access import AccessPolicy, check_token, is_loopback, load_or_create_token
 from backend.service.config import ServiceSettings
 
 DEFAULTS = ServiceSettings()
@@ -41,6 +42,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"largest step limit a session may ask for (default: {DEFAULTS.max_steps})",
     )
     parser.add_argument(
+        "--token",
+        help="the token that signs in (at least 16 characters; default: the one kept in "
+        "DATA_DIR/token, made on first start)",
+    )
+    parser.add_argument(
+        "--no-auth",
+        action="store_true",
+        help="no token at all: allowed only when binding a loopback address",
+    )
+    parser.add_argument(
+        "--allowed-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a host name the server answers to besides the bound one and localhost, e.g. "
+        "the machine's name on the network (repeat for more)",
+    )
+    parser.add_argument(
         "--log-level",
         choices=LOG_LEVELS,
         default="info",
@@ -52,6 +71,25 @@ def configure_logging(level: str) -> None:
     """One line per record on stderr, for the service and uvicorn alike: uvicorn is started
     without a logging configuration of its own, so its loggers propagate to this one."""
     logging.basicConfig(level=level.upper(), format=LOG_FORMAT)
+
+
+def access_policy(args: argparse.Namespace) -> AccessPolicy:
+    """The token and host names from the flags; ValueError for a combination not allowed."""
+    if args.no_auth:
+        if args.token is not None:
+            raise ValueError("--no-auth and --token contradict each other; pass one")
+        if not is_loopback(args.host):
+            raise ValueError(
+                f"--no-auth is allowed only on a loopback address, not {args.host}: anyone on "
+                "the network could drive the robot"
+            )
+        token = None
+    elif args.token is not None:
+        check_token(args.token, "--token")
+        token = args.token
+    else:
+        token = load_or_create_token(args.data_dir)
+    return AccessPolicy.for_bind(args.host, token, args.allowed_host)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,9 +106,26 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"error: {error}")
         return 2
+    try:
+        access = access_policy(args)
+    except ValueError as error:
+        print(f"error: {error}")
+        return 2
     configure_logging(args.log_level)
-    app = create_app(args.data_dir, settings=settings)
-    print(f"EV3 SLAM dashboard on http://{args.host}:{args.port}/  (data in {args.data_dir})")
+    app = create_app(args.data_dir, settings=settings, access=access)
+    shown_host = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
+    sign_in = f"?token={access.token}" if access.token is not None else ""
+    print(
+        f"EV3 SLAM dashboard on http://{shown_host}:{args.port}/{sign_in}  (data in {args.data_dir})"
+    )
+    if not is_loopback(args.host):
+        print(
+            f"warning: bound to {args.host}: anyone who can reach this machine on port "
+            f"{args.port} and has the token can drive a connected robot, upload files and "
+            "delete sessions; the token travels unencrypted (put a TLS proxy in front on an "
+            "untrusted network). Host names answered: "
+            + ", ".join(sorted({*access.hosts, "localhost", "127.0.0.1"}))
+        )
     uvicorn.run(
         app,
         host=args.host,

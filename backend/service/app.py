@@ -13,6 +13,7 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 import backend
+from backend.service.access import AccessGuard, AccessPolicy
 from backend.service.config import ServiceSettings
 from backend.service.errors import ServiceError
 from backend.service.routes_sessions import router as sessions_router
@@ -36,8 +37,12 @@ def create_app(
     frontend_dist: Path = FRONTEND_DIST,
     settings: ServiceSettings | None = None,
     bundled_worlds: Path = BUNDLED_WORLDS_DIR,
+    access: AccessPolicy | None = None,
 ) -> FastAPI:
-    """Build the app; ``data_dir`` holds the database, uploaded worlds, logs and saved maps."""
+    """Build the app; ``data_dir`` holds the database, uploaded worlds, logs and saved maps.
+
+    ``access`` guards it (``backend.service.access``); by default it answers loopback host
+    names only and same-origin writes, with no token: ``serve`` adds the token."""
     settings = settings if settings is not None else ServiceSettings()
     storage = Storage(data_dir)
     worlds = WorldCatalogue(storage, bundled_worlds)
@@ -100,6 +105,9 @@ def create_app(
     app.include_router(worlds_router)
     app.include_router(sessions_router)
     app.include_router(websocket_router)
+
+    # Outermost: nothing else runs for a request the guard refuses.
+    app.add_middleware(AccessGuard, policy=access if access is not None else AccessPolicy())
 
     # Last, so that /api and /ws routes win over the static files.
     if (frontend_dist / "index.html").is_file():

@@ -126,6 +126,8 @@ export function describeFailure(status: number, body: unknown, what: string): st
     }
   }
   const reasons: Record<number, string> = {
+    401: "not signed in; open the link the server printed",
+    403: "refused by the server",
     404: "not found",
     409: "not possible in the session's current state",
     413: "the file is too large",
@@ -140,6 +142,9 @@ export function describeFailure(status: number, body: unknown, what: string): st
 }
 
 export class Api {
+  /** Called when the server answers 401: the page has no valid sign-in cookie. */
+  onUnauthorized: (() => void) | null = null;
+
   constructor(private readonly fetchFn: typeof fetch = globalThis.fetch.bind(globalThis)) {}
 
   private async request<T>(what: string, path: string, init?: RequestInit): Promise<T> {
@@ -159,6 +164,7 @@ export class Api {
       }
     }
     if (!response.ok) {
+      if (response.status === 401) this.onUnauthorized?.();
       throw new ApiError(describeFailure(response.status, body, what), response.status);
     }
     return body as T;

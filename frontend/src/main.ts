@@ -121,6 +121,9 @@ class Dashboard {
   private readonly downloads = byTestId<HTMLElement>("download-menu");
 
   constructor() {
+    this.api.onUnauthorized = () => {
+      byTestId("sign-in").hidden = false;
+    };
     const canvas = byTestId<HTMLCanvasElement>("map-canvas");
     this.renderer = new Renderer(canvas, this.model);
     new ResizeObserver(() => this.renderer.resize()).observe(canvas);

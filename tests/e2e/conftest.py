@@ -23,6 +23,7 @@ import pytest
 import uvicorn
 from playwright.sync_api import (
     Browser,
+    BrowserContext,
     ConsoleMessage,
     Error,
     Page,
@@ -31,6 +32,7 @@ from playwright.sync_api import (
 )
 from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
+from backend.service.access import TOKEN_COOKIE, AccessPolicy, new_token
 from backend.service.app import FRONTEND_DIST, create_app
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -62,6 +64,7 @@ SERVER_START_TIMEOUT_S = 15.0
 class LiveServer:
     url: str
     data_dir: Path
+    token: str  # the server signs in as `serve` does: pages get the cookie its link sets
 
 
 def _bind_free_port() -> socket.socket:
@@ -83,8 +86,9 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
     data_dir = tmp_path_factory.mktemp("e2e-data")
     sock = _bind_free_port()
     host, port = sock.getsockname()
+    token = new_token()
     config = uvicorn.Config(
-        create_app(data_dir),
+        create_app(data_dir, access=AccessPolicy.for_bind(host, token)),
         host=host,
         port=port,
         ws="websockets-sansio",
@@ -105,7 +109,7 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
                 pytest.fail(f"the e2e server did not start within {SERVER_START_TIMEOUT_S} s")
             thread.join(0.05)
             waited += 0.05
-        yield LiveServer(url=f"http://{host}:{port}", data_dir=data_dir)
+        yield LiveServer(url=f"http://{host}:{port}", data_dir=data_dir, token=token)
     finally:
         server.should_exit = True
         thread.join(10)
@@ -136,10 +140,27 @@ def page_errors() -> list[str]:
     return []
 
 
+def sign_in(context: BrowserContext, server: LiveServer) -> None:
+    """The cookie that opening the server's sign-in link sets (test_dashboard_sign_in opens
+    the link itself)."""
+    context.add_cookies(
+        [
+            {
+                "name": TOKEN_COOKIE,
+                "value": server.token,
+                "url": server.url,
+                "httpOnly": True,
+                "sameSite": "Strict",
+            }
+        ]
+    )
+
+
 @pytest.fixture
 def page(browser: Browser, live_server: LiveServer, page_errors: list[str]) -> Iterator[Page]:
     context = browser.new_context(base_url=live_server.url, viewport=VIEWPORT)
     context.set_default_timeout(10_000)
+    sign_in(context, live_server)
     page = context.new_page()
 
     def on_console(message: ConsoleMessage) -> None:

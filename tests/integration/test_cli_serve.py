@@ -9,6 +9,8 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+import pytest
+
 
 def free_port() -> int:
     with socket.socket() as sock:
@@ -50,11 +52,17 @@ def test_serve_answers_health_on_loopback_and_applies_its_limits(tmp_path: Path)
                 )
                 time.sleep(0.1)
         assert body is not None and body["status"] == "ok"
-        assert data_dir.is_dir()
+        # Signed in by default: a token made on first start, private to the server's user.
+        token_file = data_dir / "token"
+        assert token_file.stat().st_mode & 0o777 == 0o600
+        token = token_file.read_text().strip()
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/worlds", timeout=10)
+        assert refused.value.code == 401 and "sign in" in json.load(refused.value)["detail"]
         request = urllib.request.Request(
             f"http://127.0.0.1:{port}/api/sessions",
             data=json.dumps({"world_id": "arena", "particles": 50}).encode(),
-            headers={"Content-Type": "application/json"},
+            headers={"Content-Type": "application/json", "Authorization": f"Bearer {token}"},
         )
         try:
             urllib.request.urlopen(request, timeout=10)
@@ -66,6 +74,8 @@ def test_serve_answers_health_on_loopback_and_applies_its_limits(tmp_path: Path)
     finally:
         process.terminate()
         process.wait(timeout=10)
+    printed = process.stdout.read().decode() if process.stdout else ""
+    assert f"http://127.0.0.1:{port}/?token={token}" in printed
 
 
 def test_help_lists_the_subcommands() -> None:

@@ -32,6 +32,7 @@ def free_port() -> int:
 class Server:
     def __init__(self, data_dir: Path, log_path: Path) -> None:
         self.port = free_port()
+        self.headers: dict[str, str] = {}
         self.log = log_path.open("ab")
         self.process = subprocess.Popen(
             [
@@ -52,6 +53,9 @@ class Server:
             assert self.process.poll() is None, log_path.read_text()
             try:
                 self.get("/api/health")
+                # The server made its sign-in token in the data directory on first start.
+                token = (data_dir / "token").read_text().strip()
+                self.headers = {"Authorization": f"Bearer {token}"}
                 return
             except OSError:
                 time.sleep(0.1)
@@ -61,18 +65,20 @@ class Server:
         return f"http://127.0.0.1:{self.port}{path}"
 
     def get(self, path: str) -> Any:
-        with urllib.request.urlopen(self.url(path), timeout=10) as reply:
+        request = urllib.request.Request(self.url(path), headers=self.headers)
+        with urllib.request.urlopen(request, timeout=10) as reply:
             return json.load(reply)
 
     def download(self, path: str) -> bytes:
-        with urllib.request.urlopen(self.url(path), timeout=30) as reply:
+        request = urllib.request.Request(self.url(path), headers=self.headers)
+        with urllib.request.urlopen(request, timeout=30) as reply:
             return bytes(reply.read())
 
     def post(self, path: str, body: dict[str, Any]) -> Any:
         request = urllib.request.Request(
             self.url(path),
             data=json.dumps(body).encode(),
-            headers={"Content-Type": "application/json"},
+            headers={"Content-Type": "application/json", **self.headers},
             method="POST",
         )
         with urllib.request.urlopen(request, timeout=30) as reply:

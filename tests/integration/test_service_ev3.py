@@ -16,6 +16,8 @@ from fastapi.testclient import TestClient
 from backend.service.app import create_app
 from backend.service.frames import decode_frame
 
+LOOPBACK_URL = "http://127.0.0.1"  # the service answers loopback host names only
+
 ROOT = Path(__file__).resolve().parents[2]
 TOKEN = "service-test-token"
 
@@ -70,7 +72,7 @@ def agent_port(tmp_path: Path) -> Iterator[int]:
 
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
-    with TestClient(create_app(tmp_path / "data", tmp_path / "none")) as c:
+    with TestClient(create_app(tmp_path / "data", tmp_path / "none"), base_url=LOOPBACK_URL) as c:
         yield c
 
 
@@ -89,7 +91,7 @@ def test_an_ev3_session_drives_maps_and_reports_the_robot(
     robot = client.get(f"/api/sessions/{session_id}/robot").json()
     assert robot["connected"] is True and robot["hardware"]
 
-    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{session_id}") as ws:
         assert decode_frame(ws.receive_bytes()).type == "snapshot"
         ws.send_json({"type": "control", "action": "step"})
         for command in ("forward", "forward"):

@@ -8,9 +8,11 @@ from backend.service.app import create_app
 from backend.service.errors import ControlError, ServiceError
 from backend.service.worlds import UploadError
 
+LOOPBACK_URL = "http://127.0.0.1"  # the service answers loopback host names only
+
 
 def test_health_reports_ok_and_version(tmp_path: Path) -> None:
-    with TestClient(create_app(tmp_path / "data")) as client:
+    with TestClient(create_app(tmp_path / "data"), base_url=LOOPBACK_URL) as client:
         response = client.get("/api/health")
     assert response.status_code == 200
     assert response.json() == {"status": "ok", "version": backend.__version__}
@@ -21,14 +23,18 @@ def test_serves_the_built_frontend(tmp_path: Path) -> None:
     dist = tmp_path / "dist"
     dist.mkdir()
     (dist / "index.html").write_text("<title>EV3 SLAM test page</title>")
-    with TestClient(create_app(tmp_path / "data", frontend_dist=dist)) as client:
+    with TestClient(
+        create_app(tmp_path / "data", frontend_dist=dist), base_url=LOOPBACK_URL
+    ) as client:
         page = client.get("/")
     assert page.status_code == 200
     assert "EV3 SLAM test page" in page.text
 
 
 def test_explains_how_to_build_a_missing_frontend(tmp_path: Path) -> None:
-    with TestClient(create_app(tmp_path / "data", frontend_dist=tmp_path / "nothing")) as client:
+    with TestClient(
+        create_app(tmp_path / "data", frontend_dist=tmp_path / "nothing"), base_url=LOOPBACK_URL
+    ) as client:
         page = client.get("/")
     assert page.status_code == 200
     assert "make run" in page.text
@@ -52,7 +58,7 @@ def test_a_refused_request_answers_its_status_and_detail(
         raise error
 
     app.add_api_route("/api/refuse", refuse)
-    with TestClient(app) as client:
+    with TestClient(app, base_url=LOOPBACK_URL) as client:
         reply = client.get("/api/refuse")
     assert reply.status_code == error.status
     assert reply.json() == {"detail": error.detail}

@@ -15,13 +15,15 @@ from backend.service.app import create_app
 from backend.service.config import ServiceSettings
 from backend.service.routes_sessions import DOWNLOADS
 
+LOOPBACK_URL = "http://127.0.0.1"  # the service answers loopback host names only
+
 SETTINGS = ServiceSettings(max_running_sessions=2, max_particles=50, max_steps=500)
 
 
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
     app = create_app(tmp_path / "data", frontend_dist=tmp_path / "none", settings=SETTINGS)
-    with TestClient(app) as c:
+    with TestClient(app, base_url=LOOPBACK_URL) as c:
         yield c
 
 
@@ -262,13 +264,13 @@ def test_a_log_broken_after_its_first_steps_is_refused_at_the_upload(client: Tes
 
 def test_restart_lists_sessions_and_marks_active_ones_failed(tmp_path: Path) -> None:
     data = tmp_path / "data"
-    with TestClient(create_app(data, settings=SETTINGS)) as c:
+    with TestClient(create_app(data, settings=SETTINGS), base_url=LOOPBACK_URL) as c:
         done = create(c, max_steps=4)
         control(c, done, "start")
         wait_for(c, done, "finished")
         pgm = c.get(f"/api/sessions/{done}/map.pgm").content
         idle = create(c)
-    with TestClient(create_app(data, settings=SETTINGS)) as c:
+    with TestClient(create_app(data, settings=SETTINGS), base_url=LOOPBACK_URL) as c:
         listed = {s["id"]: s for s in c.get("/api/sessions").json()}
         assert listed[done]["state"] == "finished" and listed[done]["live"] is False
         assert listed[idle]["state"] == "failed" and "server stopped" in listed[idle]["error"]

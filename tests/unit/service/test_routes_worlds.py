@@ -11,6 +11,8 @@ from PIL import Image
 from backend.service.app import create_app
 from backend.sim.world import MAX_IMAGE_BYTES
 
+LOOPBACK_URL = "http://127.0.0.1"  # the service answers loopback host names only
+
 BUNDLED = {"arena", "labyrinth", "loops", "office", "hexagon", "large_maze", "narrow_maze"}
 
 
@@ -30,7 +32,9 @@ def room(width_px: int = 60, height_px: int = 40) -> np.ndarray:
 
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
-    with TestClient(create_app(tmp_path / "data", frontend_dist=tmp_path / "none")) as c:
+    with TestClient(
+        create_app(tmp_path / "data", frontend_dist=tmp_path / "none"), base_url=LOOPBACK_URL
+    ) as c:
         yield c
 
 
@@ -190,11 +194,11 @@ def test_an_upload_over_10_mb_is_413(client: TestClient) -> None:
 
 
 def test_uploaded_worlds_are_listed_after_a_restart(tmp_path: Path) -> None:
-    with TestClient(create_app(tmp_path / "data")) as c:
+    with TestClient(create_app(tmp_path / "data"), base_url=LOOPBACK_URL) as c:
         world_id = c.post(
             "/api/worlds", files={"image": ("r.png", png(room()), "image/png")}
         ).json()["id"]
-    with TestClient(create_app(tmp_path / "data")) as c:
+    with TestClient(create_app(tmp_path / "data"), base_url=LOOPBACK_URL) as c:
         assert c.get(f"/api/worlds/{world_id}").status_code == 200
         assert c.get(f"/api/worlds/{world_id}/image").status_code == 200
 

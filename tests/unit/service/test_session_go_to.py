@@ -21,6 +21,8 @@ from backend.service.session_run import SessionConfig
 from backend.service.storage import Storage
 from backend.service.worlds import WorldCatalogue
 
+LOOPBACK_URL = "http://127.0.0.1"  # the service answers loopback host names only
+
 # The arena is a 1.26 x 0.96 m box; the robot starts in its middle, at (0.63, 0.48), and a
 # simulated session maps in the world frame.
 GOAL = (0.35, 0.3)
@@ -245,7 +247,7 @@ def test_a_replay_cannot_be_driven(manager: SessionManager) -> None:
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
     app = create_app(tmp_path / "data", frontend_dist=tmp_path / "none")
-    with TestClient(app) as c:
+    with TestClient(app, base_url=LOOPBACK_URL) as c:
         yield c
 
 
@@ -276,7 +278,7 @@ def test_go_to_over_rest_with_bad_numbers_is_422(client: TestClient) -> None:
 def test_go_to_over_the_socket(client: TestClient) -> None:
     body = {"world_id": "arena", "particles": 10, "policy": "teleop", "max_steps": 100}
     session_id = client.post("/api/sessions", json=body).json()["id"]
-    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{session_id}") as ws:
         assert decode_frame(ws.receive_bytes()).type == "snapshot"
         ws.send_json({"type": "control", "action": "go_to", "x": "far", "y": 0.3})
         frame = decode_frame(ws.receive_bytes())

@@ -17,11 +17,15 @@ from backend.service.storage import Storage
 from backend.service.websocket import _send_frames
 from backend.service.worlds import WorldCatalogue
 
+LOOPBACK_URL = "http://127.0.0.1"  # the service answers loopback host names only
+
 
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
     settings = ServiceSettings(max_frames_per_s=200)
-    with TestClient(create_app(tmp_path / "data", tmp_path / "none", settings)) as c:
+    with TestClient(
+        create_app(tmp_path / "data", tmp_path / "none", settings), base_url=LOOPBACK_URL
+    ) as c:
         yield c
 
 
@@ -76,7 +80,7 @@ def engine_tiles(client: TestClient, session_id: str) -> dict[tuple[int, int], n
 
 def test_snapshot_then_updates_rebuild_the_engine_map(client: TestClient) -> None:
     session_id = create(client)
-    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{session_id}") as ws:
         first = receive(ws)
         assert first.type == "snapshot" and first.meta["state"] == "created"
         assert first.meta["protocol"] == 1 and first.meta["session"] == session_id
@@ -110,7 +114,7 @@ def test_a_malformed_message_gets_an_error_frame_and_the_socket_stays_open(
     client: TestClient,
 ) -> None:
     session_id = create(client, max_steps=3)
-    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{session_id}") as ws:
         assert receive(ws).type == "snapshot"
         for bad in ("{nope", '{"type": "control", "action": "fly"}', '"hello"'):
             ws.send_text(bad)
@@ -129,7 +133,7 @@ def test_a_malformed_message_gets_an_error_frame_and_the_socket_stays_open(
 
 def test_two_viewers_see_the_same_run(client: TestClient) -> None:
     session_id = create(client, max_steps=10)
-    path = f"/ws/sessions/{session_id}"
+    path = f"ws://127.0.0.1/ws/sessions/{session_id}"
     with client.websocket_connect(path) as first, client.websocket_connect(path) as second:
         one, two = Rebuilt(), Rebuilt()
         one.take(receive(first))
@@ -149,7 +153,7 @@ def test_a_late_viewer_gets_everything_in_its_snapshot(client: TestClient) -> No
     for _ in range(1000):
         if client.get(f"/api/sessions/{session_id}").json()["state"] == "finished":
             break
-    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{session_id}") as ws:
         snapshot = receive(ws)
     assert snapshot.type == "snapshot" and snapshot.meta["state"] == "finished"
     assert len(snapshot.sections["trajectory"]) == 6
@@ -165,7 +169,7 @@ def test_a_late_viewer_gets_everything_in_its_snapshot(client: TestClient) -> No
 
 def test_teleop_over_the_socket_moves_the_robot(client: TestClient) -> None:
     session_id = create(client, policy="teleop", max_steps=50)
-    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{session_id}") as ws:
         view = Rebuilt()
         view.take(receive(ws))
         ws.send_json({"type": "control", "action": "start"})
@@ -184,7 +188,7 @@ def test_teleop_over_the_socket_moves_the_robot(client: TestClient) -> None:
 
 
 def test_an_unknown_session_gets_an_error_and_is_closed(client: TestClient) -> None:
-    with client.websocket_connect(f"/ws/sessions/{'0' * 32}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{'0' * 32}") as ws:
         frame = receive(ws)
         assert frame.type == "error" and "no session" in frame.meta["detail"]
         with pytest.raises(WebSocketDisconnect) as closed:
@@ -194,7 +198,7 @@ def test_an_unknown_session_gets_an_error_and_is_closed(client: TestClient) -> N
 
 def test_deleting_a_session_closes_its_viewers(client: TestClient) -> None:
     session_id = create(client)
-    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{session_id}") as ws:
         assert receive(ws).type == "snapshot"
         assert client.delete(f"/api/sessions/{session_id}").status_code == 204
         frame = receive(ws)
@@ -264,7 +268,7 @@ def test_a_replay_of_a_simulator_run_shows_its_world_under_the_map(client: TestC
         if client.get(f"/api/sessions/{recorded}").json()["state"] == "finished":
             break
     replay = create(client, world_id=None, log_id=recorded, max_steps=100)
-    with client.websocket_connect(f"/ws/sessions/{replay}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{replay}") as ws:
         snapshot = receive(ws)
     world = snapshot.meta["world"]
     assert world is not None and world["id"] == "labyrinth"
@@ -274,7 +278,7 @@ def test_a_replay_of_a_simulator_run_shows_its_world_under_the_map(client: TestC
 
 def test_the_frames_say_why_the_session_finished(client: TestClient) -> None:
     session_id = create(client, max_steps=4)
-    with client.websocket_connect(f"/ws/sessions/{session_id}") as ws:
+    with client.websocket_connect(f"ws://127.0.0.1/ws/sessions/{session_id}") as ws:
         view = Rebuilt()
         first = receive(ws)
         assert first.meta["stats"].get("finish_reason") is None
