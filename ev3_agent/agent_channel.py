@@ -2,12 +2,15 @@
 
 Why it is built this way (docs/ev3_protocol.md has the wire format):
 
-- One controller at a time, authenticated by the token in its first message;
+- One controller at a time, authenticated by the token in its first message
+  (agent_auth: compared in constant time, wrong ones slowed down);
   the same client (``client_id``) takes over its own stale connection, anyone
   else is refused as busy while a controller is connected.
 - Every command carries the controller's ``seq``; a seq already seen is
   acknowledged as a duplicate and not handed on again (a reconnecting
-  controller may resend).
+  controller may resend). A seq too far ahead (agent_protocol.SEQ_WINDOW) is
+  refused, not taken as the new highest: it would make every later command a
+  duplicate.
 - Everything the controller must not miss (encoder samples, scans, command
   results, errors about commands, stops) is numbered with ``aseq`` and kept in
   a bounded TelemetryLog; on reconnect the controller asks to resume after the
@@ -24,7 +27,6 @@ Python 3.5, standard library only.
 
 import binascii
 import collections
-import hmac
 import logging
 import os
 import select
@@ -32,6 +34,7 @@ import socket
 import threading
 import time
 
+import agent_auth
 import agent_config
 import agent_protocol
 from agent_protocol import ProtocolError, encode
@@ -139,7 +142,9 @@ class AgentChannel(object):
         self._stop_motors = stop_motors
         self._on_command = on_command
         self.agent_id = binascii.hexlify(os.urandom(8)).decode("ascii")
-        self._token = config["token"].encode("utf-8")
+        if not config.get("token"):
+            raise ValueError("the agent needs a token (agent_config.new_token makes one)")
+        self._gate = agent_auth.TokenGate(config["token"])
         self._telemetry = TelemetryLog(config["telemetry_buffer"])
         self._telemetry_lock = threading.RLock()  # taken after the guard, never before it
         self._controller = None
@@ -169,6 +174,7 @@ class AgentChannel(object):
             try:
                 sock, address = self._listener.accept()
             except socket.timeout:
+                self._gate.forget_expired()
                 continue
             except OSError:
                 if self._shutdown.is_set():
@@ -282,10 +288,17 @@ class AgentChannel(object):
                         "this agent speaks protocol version %d, not %d"
                         % (agent_protocol.PROTOCOL_VERSION, message["version"]),
                     )
-                if not hmac.compare_digest(message["token"].encode("utf-8"), self._token):
+                verdict = self._gate.check(message["token"], connection.address)
+                if verdict == agent_auth.THROTTLED:
+                    raise ProtocolError(
+                        "throttled",
+                        "too many wrong tokens: try again in %g s" % agent_auth.MAX_DELAY_S,
+                    )
+                if verdict == agent_auth.WRONG:
                     raise ProtocolError("bad_token", "wrong token")
             except ProtocolError as error:
-                log.warning("handshake from %s refused: %s", connection.address, error.message)
+                if error.code not in ("bad_token", "throttled"):  # the gate logs those, per burst
+                    log.warning("handshake from %s refused: %s", connection.address, error.message)
                 self._send_live(connection, error.to_message())
                 return None
             return message
@@ -397,12 +410,18 @@ class AgentChannel(object):
         self._acknowledge(connection, message)
 
     def _acknowledge(self, connection, message):
-        """Ack every command; hand on only those not seen before."""
+        """Ack every command in the seq window; hand on only those not seen before."""
         seq = message["seq"]
         with self._telemetry_lock:
+            problem = agent_protocol.seq_problem(seq, self._last_seq)
             duplicate = seq <= self._last_seq
-            if not duplicate:
+            if problem is None and not duplicate:
                 self._last_seq = seq
+        if problem is not None:  # not taken: the next seq in the window still runs
+            self._send_live(
+                connection, {"type": "error", "code": "bad_seq", "seq": seq, "message": problem}
+            )
+            return
         self._send_live(connection, {"type": "ack", "seq": seq, "duplicate": duplicate})
         if duplicate:
             return

@@ -3,15 +3,21 @@
 One dictionary describes the robot (ports, wheel diameter, axle track, turret,
 sensor) and the safety timings; the server receives the robot part in the
 ``welcome`` message, so the calibration lives on the brick, next to the robot.
+The token is checked here too: anyone who has it can drive the robot, so a guessable
+one is refused at start-up, and without one the agent makes a random one.
 Python 3.5, standard library only.
 """
 
+import base64
 import json
+import os
+
+import agent_protocol
 
 DEFAULTS = {
-    "host": "0.0.0.0",
+    "host": "0.0.0.0",  # every interface: USB, Wi-Fi or Bluetooth, whichever reaches the PC
     "port": 8765,
-    "token": None,
+    "token": None,  # None: a random one per start (new_token), printed once
     "hardware": "ev3dev",  # or "sim"
     "world": None,  # sim only: a world YAML
     "sim_speed": 1.0,  # sim only: simulated seconds per real second
@@ -49,6 +55,18 @@ DEFAULTS = {
 }
 
 PORT_NAMES = ("outA", "outB", "outC", "outD", "in1", "in2", "in3", "in4")
+
+MIN_TOKEN_CHARS = 12
+"""Shorter tokens are refused: the token is all that stands between the network and the motors."""
+TOKEN_BYTES = 18
+"""Random bytes in a token the agent makes: 144 bits, 24 URL-safe characters."""
+MAKE_A_TOKEN = (
+    "python3 -c 'import base64, os; print(base64.urlsafe_b64encode(os.urandom(%d)).decode())'"
+    % TOKEN_BYTES
+)
+"""The command the error messages give for making a token (Python 3.5 has no secrets module)."""
+MEDIUM_MOTOR_MAX_SPEED_DEG_PER_S = 1560.0
+"""The EV3 medium motor's top speed (ev3dev's max_speed): the turret settings may not exceed it."""
 
 
 class ConfigError(ValueError):
@@ -116,14 +134,57 @@ def check_config(config):
     for key in ("sensor_port", "gyro_port"):
         if config[key] is not None and config[key] not in PORT_NAMES[4:]:
             raise ConfigError("%s must be one of in1..in4 or null" % key)
-    if not config.get("token"):
-        raise ConfigError("a token is required (--token or \"token\" in the config file)")
-    if config["token"] == "change-me":
-        raise ConfigError("set your own token: \"change-me\" is the example's placeholder")
+    check_token(config["token"])
+    if config["max_wheel_speed_deg_per_s"] > agent_protocol.MOTOR_MAX_SPEED_DEG_PER_S:
+        raise ConfigError(
+            "max_wheel_speed_deg_per_s must be at most %g, the large motor's top speed"
+            % agent_protocol.MOTOR_MAX_SPEED_DEG_PER_S
+        )
+    for key in ("turret_speed_deg_per_s", "turret_return_speed_deg_per_s"):
+        if config[key] > MEDIUM_MOTOR_MAX_SPEED_DEG_PER_S:
+            raise ConfigError(
+                "%s must be at most %g, the medium motor's top speed"
+                % (key, MEDIUM_MOTOR_MAX_SPEED_DEG_PER_S)
+            )
+    for key, largest in (
+        ("move_speed_m_per_s", agent_protocol.MAX_MOVE_SPEED_M_PER_S),
+        ("rotate_speed_deg_per_s", agent_protocol.MAX_TURN_SPEED_DEG_PER_S),
+    ):
+        if config[key] > largest:
+            raise ConfigError("%s must be at most %g" % (key, largest))
+    if not isinstance(config["host"], str) or not config["host"]:
+        raise ConfigError("host must be an address to listen on, such as 0.0.0.0 or 127.0.0.1")
     if config["hardware"] == "sim" and not config.get("world"):
         raise ConfigError("--hardware sim needs --world WORLD.yaml")
     if not isinstance(config["telemetry_buffer"], int) or config["telemetry_buffer"] < 10:
         raise ConfigError("telemetry_buffer must be an integer of at least 10")
+
+
+def check_token(token):
+    """Raise ConfigError, saying how to make a good one, for a token that is easy to guess.
+
+    None is allowed: the agent then makes one at start-up (new_token).
+    """
+    if token is None:
+        return
+    if not isinstance(token, str):
+        raise ConfigError("the token must be a string (in quotes, in a JSON file)")
+    if token == "change-me":
+        raise ConfigError(
+            "set your own token: \"change-me\" is the example's placeholder; make one with\n  %s"
+            % MAKE_A_TOKEN
+        )
+    if len(token) < MIN_TOKEN_CHARS:
+        raise ConfigError(
+            "the token must be at least %d characters, this one has %d; make one with\n  %s\n"
+            "or give none, and the agent makes one at start-up and prints it"
+            % (MIN_TOKEN_CHARS, len(token), MAKE_A_TOKEN)
+        )
+
+
+def new_token():
+    """A random token, for an agent started without one."""
+    return base64.urlsafe_b64encode(os.urandom(TOKEN_BYTES)).decode("ascii")
 
 
 def turret_angles_deg(config):

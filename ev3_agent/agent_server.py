@@ -3,6 +3,9 @@
 Why it is built this way (docs/ev3_protocol.md has the wire format; the
 connections, sequence numbers and telemetry replay are agent_channel's):
 
+- Every command's numbers are checked against agent_protocol's limits before
+  anything is queued; one out of range is answered ``out_of_range`` naming the
+  bound, and nothing moves.
 - Commands run one after the other on a worker thread, so a move and a turn are
   never mixed; ``stop`` and ``drive`` pre-empt whatever runs or waits.
   ``status`` moves nothing and is answered at once.
@@ -25,6 +28,7 @@ import threading
 import time
 
 import agent_kinematics
+import agent_protocol
 from agent_channel import AgentChannel
 
 log = logging.getLogger("ev3_agent")
@@ -176,20 +180,44 @@ class Agent(object):
         self._commands.put((generation, message))
 
     def _out_of_range(self, message):
+        """Why a command must not run (a sentence naming the bound), or None.
+
+        The bounds are agent_protocol's: every number finite and within its limit, the
+        wheels within max_wheel_speed_deg_per_s, a move or turn over within
+        MAX_COMMAND_DURATION_S (a tiny speed would otherwise run the motors for years).
+        """
         limit = float(self.config["max_wheel_speed_deg_per_s"])
+        problem = agent_protocol.bound_problem(message, limit)
+        if problem:
+            return problem
         kind = message["type"]
-        if kind == "drive":
-            for name in ("left_deg_per_s", "right_deg_per_s"):
-                if abs(message[name]) > limit:
-                    return "%s beyond the limit of %g deg/s" % (name, limit)
+        if kind not in ("move", "rotate"):
+            return None
         if kind == "move":
             speed = agent_kinematics.move_wheel_speed_deg_per_s(message, self.config)
-            if speed > limit:
-                return "the move needs %g deg/s of wheel speed, limit %g" % (speed, limit)
-        if kind == "rotate":
+            what = "move"
+        else:
             speed = agent_kinematics.rotate_wheel_speed_deg_per_s(message, self.config)
-            if speed > limit:
-                return "the turn needs %g deg/s of wheel speed, limit %g" % (speed, limit)
+            what = "turn"
+        if speed > limit:
+            return "the %s needs %g deg/s of wheel speed; the limit is %g deg/s" % (
+                what,
+                speed,
+                limit,
+            )
+        _, _, degrees = agent_kinematics.wheel_plan(message, self.config)
+        if degrees == 0:
+            duration_s = 0.0
+        elif speed > 0:
+            duration_s = degrees / speed
+        else:  # a speed so small it underflowed to zero
+            duration_s = float("inf")
+        if duration_s > agent_protocol.MAX_COMMAND_DURATION_S:
+            return "the %s would take %.0f s at that speed; the limit is %g s" % (
+                what,
+                duration_s,
+                agent_protocol.MAX_COMMAND_DURATION_S,
+            )
         return None
 
     # --- the worker ----------------------------------------------------------------------

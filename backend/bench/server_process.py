@@ -80,6 +80,7 @@ class Server:
                 str(self.port),
                 "--data-dir",
                 str(folder),
+                "--no-auth",  # a loopback bind that only the benchmark's own client uses
             ],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,

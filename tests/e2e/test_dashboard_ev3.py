@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # the fixture's class, for the annotations (conftest is not i
 pytestmark = pytest.mark.e2e
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-TOKEN = "e2e-secret"
+TOKEN = "e2e-secret-token"
 AGENT_ARGS = ("--token", TOKEN, "--sim-speed", "50")
 
 

@@ -14,7 +14,7 @@ if str(AGENT_DIR) not in sys.path:
 import agent_config  # noqa: E402
 import agent_kinematics  # noqa: E402
 
-CONFIG = agent_config.load_config(None, {"token": "t"})  # 56 mm wheels, 12 cm axle track
+CONFIG = agent_config.load_config(None, {"token": "kinematics-token"})  # 56 mm wheels, 12 cm axle
 
 
 def test_a_move_turns_both_wheels_alike_by_distance_over_circumference() -> None:

@@ -31,6 +31,8 @@ if str(AGENT_DIR) not in sys.path:
 import agent_config  # noqa: E402
 import hardware_ev3dev  # noqa: E402
 
+TOKEN = "ev3dev-test-token"
+
 MOTOR_COMMANDS = "run-forever run-to-abs-pos run-to-rel-pos run-timed run-direct stop reset"
 
 
@@ -193,7 +195,7 @@ def student_robot(
 
 
 def make_hardware(**settings: Any) -> hardware_ev3dev.EV3DevHardware:
-    overrides = {"token": "t", "settle_s": 0.001}
+    overrides = {"token": TOKEN, "settle_s": 0.001}
     overrides.update(settings)
     return hardware_ev3dev.EV3DevHardware(agent_config.load_config(None, overrides))
 
@@ -385,14 +387,16 @@ def test_the_agent_drives_the_fake_brick_through_the_link(fake_sys: FakeSys) -> 
     student_robot(fake_sys)
     fake_sys.turret_reading = lambda position: 50
     fake_sys.set(SENSOR, "value0", 50)
-    config = agent_config.load_config(None, {"token": "t", "settle_s": 0.001, "host": "127.0.0.1"})
+    config = agent_config.load_config(
+        None, {"token": TOKEN, "settle_s": 0.001, "host": "127.0.0.1"}
+    )
     hardware = hardware_ev3dev.EV3DevHardware(config)
     agent = agent_server.Agent(hardware, config)
     port = agent.bind("127.0.0.1", 0)
     server = threading.Thread(target=agent.serve_forever, daemon=True)
     server.start()
     try:
-        link = EV3Link("127.0.0.1", port, "t")
+        link = EV3Link("127.0.0.1", port, TOKEN)
         assert link.welcome["hardware"] == "ev3dev"
         link.move(0.1)  # 0.1 m / (pi * 56 mm) * 360 = 204.6 degrees of each wheel
         assert fake_sys.read(LEFT, "position_sp") == "205"
@@ -405,7 +409,11 @@ def test_the_agent_drives_the_fake_brick_through_the_link(fake_sys: FakeSys) -> 
 
         # A controller that vanishes mid-drive: both motor command files say stop at once.
         raw = socket.create_connection(("127.0.0.1", port), timeout=2.0)
-        raw.sendall(b'{"type": "hello", "version": 1, "token": "t", "client_id": "raw"}\n')
+        raw.sendall(
+            b'{"type": "hello", "version": 1, "token": "'
+            + TOKEN.encode()
+            + b'", "client_id": "raw"}\n'
+        )
         raw.sendall(b'{"type": "drive", "seq": 1, "left_deg_per_s": 200, "right_deg_per_s": 200}\n')
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline and fake_sys.commands(RIGHT)[-1:] != ["run-forever"]:
