@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -14,6 +13,7 @@ from fastapi.staticfiles import StaticFiles
 
 import backend
 from backend.service.access import AccessGuard, AccessPolicy
+from backend.service.body_limits import BodyLimit, BodyLimits
 from backend.service.config import ServiceSettings
 from backend.service.errors import ServiceError
 from backend.service.routes_sessions import router as sessions_router
@@ -24,7 +24,6 @@ from backend.service.websocket import router as websocket_router
 from backend.service.worlds import WorldCatalogue
 from backend.sim.world import BUNDLED_WORLDS_DIR
 
-MULTIPART_SLACK_BYTES = 64 * 1024  # form field names, boundaries and small fields
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
 
 _NOT_BUILT_PAGE = """<!doctype html><title>EV3 SLAM</title>
@@ -60,28 +59,14 @@ def create_app(
     app.state.worlds = worlds
     app.state.sessions = manager
 
-    upload_limits = {  # path: (bytes, what to do)
-        "/api/worlds": (
+    upload_limits = {
+        "/api/worlds": BodyLimit(
             settings.max_image_bytes + settings.max_yaml_bytes,
             "scale the image down or save it as a black-and-white PNG",
         ),
-        "/api/logs": (settings.max_log_bytes, "replay a shorter part of the log"),
+        "/api/logs": BodyLimit(settings.max_log_bytes, "replay a shorter part of the log"),
     }
-
-    @app.middleware("http")
-    async def refuse_oversized_uploads(request: Request, call_next: Any) -> Any:
-        """Answer 413 from the Content-Length alone, before the body is read and spooled."""
-        rule = upload_limits.get(request.url.path) if request.method == "POST" else None
-        length = request.headers.get("content-length", "")
-        if rule is not None and length.isdigit() and int(length) > rule[0] + MULTIPART_SLACK_BYTES:
-            return JSONResponse(
-                {
-                    "detail": f"the upload is {int(length) / (1024 * 1024):.1f} MB; the limit is "
-                    f"{rule[0] / (1024 * 1024):.0f} MB — {rule[1]}"
-                },
-                status_code=413,
-            )
-        return await call_next(request)
+    app.add_middleware(BodyLimits, limits=upload_limits)
 
     @app.exception_handler(ServiceError)
     async def service_error(_: Request, error: ServiceError) -> JSONResponse:

@@ -192,12 +192,22 @@ def nan_to_none(stats: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+MAX_CLIENT_MESSAGE_CHARS = 4096  # the largest message a browser sends is about 100
+
+
 def parse_client_message(text: str) -> dict[str, Any]:
     """Check a browser message; ValueError says what is wrong with it (sent as an error frame)."""
+    if len(text) > MAX_CLIENT_MESSAGE_CHARS:
+        raise ValueError(
+            f"message is {len(text)} characters; a control or teleop message is a small JSON "
+            f"object (at most {MAX_CLIENT_MESSAGE_CHARS})"
+        )
     try:
         message = json.loads(text)
     except json.JSONDecodeError as error:
         raise ValueError(f"message is not JSON ({error.msg} at character {error.pos})") from None
+    except RecursionError:
+        raise ValueError("message nests too deeply; send a flat JSON object") from None
     if not isinstance(message, dict):
         raise ValueError(
             'message must be a JSON object such as {"type": "control", "action": "start"}'

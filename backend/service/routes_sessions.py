@@ -59,9 +59,11 @@ class SessionIn(BaseModel):
         "modulo 90 degrees; default: yes for IR and ultrasonic, no for lidar",
     )
     sensor: Literal["ir", "ultrasonic", "lidar"] = "ir"
-    seed: int = 1
+    seed: int = Field(1, ge=0, lt=2**32, description="seed for every random draw")
     max_steps: int = Field(1000, description="the session finishes after this many scans")
-    speed: float = Field(0.0, description="real-time factor; 0 = as fast as possible")
+    speed: float = Field(
+        0.0, ge=0.0, allow_inf_nan=False, description="real-time factor; 0 = as fast as possible"
+    )
     autostart: bool = Field(False, description="start running at once (subject to the 429 limit)")
 
 
@@ -142,7 +144,7 @@ async def create_session(sessions: Sessions, body: SessionIn) -> CreatedOut:
         lambda: sessions.create(config, ev3_token=body.token if body.source == "ev3" else None)
     )
     if body.autostart:
-        await sessions.control(session.id, "start")
+        await sessions.start_new(session.id)
     return CreatedOut(id=session.id)
 
 

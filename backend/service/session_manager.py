@@ -343,7 +343,7 @@ class SessionManager:
         elif action == "reset":
             await session.reset()
         elif action == "speed":
-            session.set_speed(float(options.get("speed", float("nan"))))
+            session.set_speed(_speed(options.get("speed")))
         elif action == "teleop":
             session.teleop(str(options.get("command", "")))
         elif action == "go_to":
@@ -357,6 +357,15 @@ class SessionManager:
             actions = ", ".join((*CONTROL_ACTIONS, *STEERING_ACTIONS))
             raise ServiceError(422, f"unknown action {action!r}; use one of {actions}")
         return session
+
+    async def start_new(self, session_id: str) -> None:
+        """Start a session just created to run at once; if it may not (another request took
+        the last place meanwhile), delete it: a refused request leaves no session behind."""
+        try:
+            await self.control(session_id, "start")
+        except BaseException:
+            await self.delete(session_id)
+            raise
 
     async def delete(self, session_id: str) -> None:
         session = self._live.pop(session_id, None)
@@ -391,6 +400,16 @@ class SessionManager:
         await asyncio.gather(*(stop(session) for session in list(self._live.values())))
         self._workers.shutdown(wait=True)
         self.storage.close()
+
+
+def _speed(value: object) -> float:
+    """The speed control's value: a number (Session.set_speed checks its range)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ControlError(
+            422,
+            f"the speed action needs a number, the real-time factor (0: fastest); got {value!r}",
+        )
+    return float(value)
 
 
 def _coordinate(value: object, name: str) -> float:

@@ -36,6 +36,11 @@ MAX_IMAGE_BYTES = 10 * 1024 * 1024
 MAX_YAML_BYTES = 64 * 1024
 """A world YAML is a dozen lines; anything larger is not one."""
 DEFAULT_RESOLUTION_M = 0.01
+# A pixel between a millimetre and a metre: finer or coarser is a typo (or an attack on the
+# arithmetic: 1e300 m per pixel overflows every distance), never an EV3 maze.
+MIN_RESOLUTION_M = 0.001
+MAX_RESOLUTION_M = 1.0
+MAX_ORIGIN_M = 10_000.0  # the lower-left corner's distance from the map frame's origin
 """Metres per pixel for an image uploaded without YAML (EV3 scale: 1 px = 1 cm)."""
 DEFAULT_OCCUPIED_THRESH = 0.65
 DEFAULT_FREE_THRESH = 0.196
@@ -156,17 +161,15 @@ def world_from_image(
     Without ``start`` the robot starts where it has the most room in the
     largest free region.
     """
-    _check_number("resolution", resolution_m, positive=True)
-    _check_number("origin x", origin[0])
-    _check_number("origin y", origin[1])
+    _check_resolution("resolution", resolution_m)
+    _check_origin("origin x", origin[0])
+    _check_origin("origin y", origin[1])
     _check_thresholds(occupied_thresh, free_thresh)
     _check_number("robot radius", robot_radius_m, positive=True)
 
     grey, alpha = _decode(data)
-    occupancy = grey / 255.0 if negate else (255.0 - grey) / 255.0
-    if alpha is not None:
-        occupancy = occupancy * alpha  # composite over free space: transparent is free
-    occupied = occupancy > occupied_thresh
+    occupied = _walls(grey, alpha, negate=negate, occupied_thresh=occupied_thresh)
+    del grey, alpha
     occupied.flags.writeable = False  # the World is frozen; so are its walls
 
     dark = "light" if negate else "dark"
@@ -323,13 +326,31 @@ def _decode(data: bytes) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def _grey_and_alpha(image: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
-    """Convert any Pillow mode to grey 0..255 and alpha 0..1 (None when opaque)."""
+    """Any Pillow mode as grey levels and alpha, both uint8 0..255 (alpha None when opaque).
+
+    Bytes, not floats: a 4096 x 4096 image is then 16 MB per plane, the size of the walls
+    it becomes, where float64 planes took eight times that each."""
     if image.mode.startswith("I"):  # 16/32-bit grey (16-bit PNG, PGM with maxval > 255)
-        return np.asarray(image, dtype=np.float64) * (255.0 / 65535.0), None
+        wide = np.asarray(image)
+        grey = np.empty(wide.shape, dtype=np.uint8)
+        np.floor_divide(np.clip(wide, 0, 65535), 257, out=grey, casting="unsafe")
+        return grey, None
     if image.has_transparency_data:
-        la = np.asarray(image.convert("RGBA").convert("LA"), dtype=np.float64)
-        return la[..., 0], la[..., 1] / 255.0
-    return np.asarray(image.convert("L"), dtype=np.float64), None
+        la = np.asarray(image.convert("RGBA").convert("LA"))
+        return la[..., 0], la[..., 1]
+    return np.asarray(image.convert("L")), None
+
+
+def _walls(
+    grey: np.ndarray, alpha: np.ndarray | None, *, negate: bool, occupied_thresh: float
+) -> np.ndarray:
+    """ROS map_server's rule in integers: occupancy p = (255 - v) / 255 (v / 255 with
+    ``negate``), times alpha / 255 over free space; a wall where p > ``occupied_thresh``."""
+    darkness = grey if negate else 255 - grey  # uint8, one plane
+    if alpha is None:
+        return darkness > occupied_thresh * 255.0
+    # p * 255 * 255 = darkness * alpha, exact in uint16
+    return darkness.astype(np.uint16) * alpha > occupied_thresh * 255.0 * 255.0
 
 
 # --- YAML -------------------------------------------------------------------------------------
@@ -339,10 +360,7 @@ def _world_from_yaml_doc(doc: dict[str, Any], path: Path, robot_radius_m: float)
     """Validate the YAML fields one by one (naming the field) and build the world."""
     image_field = _field(doc, "image", str, "a file name such as maze.png")
     resolution_m = _number_field(doc, "resolution", "metres per pixel, e.g. 0.01")
-    if resolution_m <= 0:
-        raise WorldError(
-            f"YAML field resolution must be positive (metres per pixel), got {resolution_m}"
-        )
+    _check_resolution("YAML field resolution", resolution_m)
     origin = _vector_field(doc, "origin", 3, "[x, y, yaw] of the lower-left pixel, e.g. [0, 0, 0]")
     if abs(origin[2]) > 1e-9:
         raise WorldError(
@@ -448,6 +466,21 @@ def _check_number(label: str, value: float, *, positive: bool = False) -> None:
         raise WorldError(f"{label} must be {kind}, got {value!r}")
 
 
+def _check_resolution(label: str, value: float) -> None:
+    if not _is_number(value) or not MIN_RESOLUTION_M <= value <= MAX_RESOLUTION_M:
+        raise WorldError(
+            f"{label} must be between {MIN_RESOLUTION_M:g} and {MAX_RESOLUTION_M:g} metres per "
+            f"pixel (0.01 is a centimetre), got {value!r}"
+        )
+
+
+def _check_origin(label: str, value: float) -> None:
+    if not _is_number(value) or abs(value) > MAX_ORIGIN_M:
+        raise WorldError(
+            f"{label} must be a number of metres within ±{MAX_ORIGIN_M:g}, got {value!r}"
+        )
+
+
 def _check_thresholds(occupied_thresh: float, free_thresh: float) -> None:
     for label, value in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
         if not _is_number(value) or not 0.0 <= value <= 1.0:
@@ -472,9 +505,14 @@ def _auto_start(world: World, robot_radius_m: float) -> Pose:
     """
     free = np.pad(~world.occupied, 1, constant_values=False)
     # Distance from each cell centre to the nearest wall cell centre, minus half a
-    # cell: the distance to that cell's edge (exact along rows and columns).
-    clearance_m = (ndimage.distance_transform_edt(free) - 0.5) * world.resolution_m
-    clearance_m = np.where(free, clearance_m, 0.0)[1:-1, 1:-1]
+    # cell: the distance to that cell's edge (exact along rows and columns). In place and
+    # in float32, so that a large image holds few planes of its size at once.
+    clearance_m = ndimage.distance_transform_edt(free).astype(np.float32)
+    clearance_m -= 0.5
+    clearance_m *= world.resolution_m
+    clearance_m[~free] = 0.0
+    clearance_m = clearance_m[1:-1, 1:-1]
+    del free
     needed_m = robot_radius_m + AUTO_START_MARGIN_M
     roomy = clearance_m >= needed_m
     if not roomy.any():
@@ -491,9 +529,10 @@ def _auto_start(world: World, robot_radius_m: float) -> Pose:
     usable[np.unique(labels[roomy])] = True
     region = int(np.argmax(np.where(usable, region_sizes, -1)))
 
-    in_region = np.where(labels == region, clearance_m, -1.0)
-    best = in_region.max()
-    rows, cols = np.nonzero(in_region >= best - 1e-9)
+    in_region = labels == region
+    del labels
+    best = clearance_m[in_region].max()
+    rows, cols = np.nonzero(in_region & (clearance_m >= best - 1e-6))
     middle = np.argmin((rows - rows.mean()) ** 2 + (cols - cols.mean()) ** 2)
     row, col = int(rows[middle]), int(cols[middle])
     x, y = world.center_of(row, col)

@@ -316,7 +316,11 @@ def test_missing_yaml_field_is_named(tmp_path: Path, field: str) -> None:
     [
         ("resolution: 0.01", "resolution: '0.01'", "YAML field resolution"),
         ("resolution: 0.01", "resolution: true", "YAML field resolution"),
-        ("resolution: 0.01", "resolution: -0.01", "YAML field resolution must be positive"),
+        (
+            "resolution: 0.01",
+            "resolution: -0.01",
+            "YAML field resolution must be between 0.001 and 1",
+        ),
         ("resolution: 0.01", "resolution: .nan", "YAML field resolution"),
         ("image: w.png", "image: 42", "YAML field image"),
         ("origin: [0.0, 0.0, 0.0]", "origin: [0.0, 0.0]", "YAML field origin"),
