@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from backend.logs.base import LogFormatError, LogHeader, RecordedLog
+from backend.logs.text_lines import check_position, numbered_lines
 from backend.slam.geometry import RobotGeometry, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.odometry import WheelOdometry
@@ -121,7 +122,7 @@ def _steps(path: Path, beams: range) -> Iterator[Observation]:
     seen = False
     line_number = 0
     with path.open("r", encoding="utf-8", errors="replace") as lines:
-        for line_number, line in enumerate(lines, start=1):
+        for line_number, line in numbered_lines(lines, path):
             tokens = line.split()
             if not tokens:
                 continue
@@ -135,6 +136,7 @@ def _steps(path: Path, beams: range) -> Iterator[Observation]:
             previous_us = timestamp_us
             seen = True
             pose = odometry.update(left, right)
+            check_position(path, line_number, "the odometry", pose.x, pose.y)
             kept_mm = ranges_mm[beams.start : beams.stop]
             no_return = (kept_mm == NO_ECHO_CODE) | (kept_mm >= NO_DETECTION_RANGE_MM)
             ranges_m = np.where(no_return, math.nan, kept_mm / 1000.0)  # codes stay < min

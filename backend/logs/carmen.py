@@ -50,6 +50,7 @@ from typing import IO
 import numpy as np
 
 from backend.logs.base import LogFormatError, LogHeader, RecordedLog
+from backend.logs.text_lines import check_position, numbered_lines
 from backend.slam.geometry import SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, compose, relative, wrap_angle
@@ -67,6 +68,7 @@ FLASER_TAIL_TOKEN_COUNT = (
     9  # x y theta odom_x odom_y odom_theta ipc_timestamp host logger_timestamp
 )
 ODOM_WINDOW_SAMPLES = 512
+MAX_PENDING_SCANS = 1000  # scans held while waiting for an ODOM sample at or after their time
 """ODOM samples kept for interpolation; a FLASER far older than that many ODOM lines gets the
 nearest sample kept, which only matters for logs whose timestamps are badly out of order."""
 MARKER_POSE_TOLERANCE = 1e-6
@@ -195,7 +197,7 @@ def _messages(path: Path) -> Generator[_Flaser | _Odom, None, None]:
     line_number = 0
     with open_text(path) as stream:
         try:
-            for line_number, line in enumerate(stream, start=1):
+            for line_number, line in numbered_lines(stream, path):
                 tokens = line.split()
                 if not tokens:
                     continue
@@ -223,6 +225,7 @@ def _parse_odom(path: Path, line_number: int, tokens: list[str]) -> _Odom:
         for name, tok in zip(names, tokens[1:8], strict=True)
     ]
     _number(path, line_number, "ODOM", "logger_timestamp", tokens[9])
+    check_position(path, line_number, "ODOM x y", values[0], values[1])
     return _Odom(line_number, Pose(values[0], values[1], values[2]), values[6])
 
 
@@ -258,6 +261,8 @@ def _parse_flaser(path: Path, line_number: int, tokens: list[str]) -> _Flaser:
         for name, tok in zip(names, tail[:7], strict=True)
     ]
     _number(path, line_number, "FLASER", "logger_timestamp", tail[8])
+    check_position(path, line_number, "FLASER x y", values[0], values[1])
+    check_position(path, line_number, "FLASER odom_x odom_y", values[3], values[4])
     return _Flaser(
         line_number,
         ranges,
@@ -375,6 +380,17 @@ def _steps(path: Path, survey: _Survey, max_range_m: float) -> Iterator[Observat
                 yield resolve(message)
             else:
                 pending.append(message)
+                if len(pending) > MAX_PENDING_SCANS:
+                    # Scans outrun the ODOM lines: take the nearest sample, as at the end of
+                    # the file, rather than hold them all.
+                    if not window.samples:
+                        raise LogFormatError(
+                            path,
+                            message.line_number,
+                            f"{len(pending)} FLASER lines and no ODOM line yet, though the log "
+                            "has ODOM lines; are its timestamps in order?",
+                        )
+                    yield resolve(pending.popleft())
         else:
             marker_t = (
                 previous.t

@@ -22,6 +22,7 @@ from typing import IO, Any
 import numpy as np
 
 from backend.logs.base import START_KEY, LogFormatError, LogHeader, RecordedLog
+from backend.logs.text_lines import check_position, numbered_lines
 from backend.slam.geometry import RobotGeometry, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose
@@ -99,7 +100,7 @@ def read_jsonl_log(path: str | Path) -> RecordedLog:
 
 def _numbered_lines(path: Path) -> Iterator[tuple[int, str]]:
     with path.open("r", encoding="utf-8", errors="replace") as stream:
-        for line_number, line in enumerate(stream, start=1):
+        for line_number, line in numbered_lines(stream, path):
             if line.strip():
                 yield line_number, line
 
@@ -212,6 +213,7 @@ def _pose(path: str | Path, line_number: int, record: dict[str, Any], key: str) 
         return None
     if not (isinstance(value, list) and len(value) == 3 and all(_is_number(v) for v in value)):
         raise LogFormatError(path, line_number, f'"{key}" must be [x, y, theta] numbers')
+    check_position(path, line_number, f'"{key}" x y', float(value[0]), float(value[1]))
     return Pose(float(value[0]), float(value[1]), float(value[2]))
 
 

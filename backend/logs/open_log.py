@@ -10,12 +10,14 @@ Uploaded files lose their names and CARMEN logs travel as ``.log``, ``.clf`` or
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 from backend.logs.base import LogFormatError, RecordedLog
 from backend.logs.breezy import read_breezy_log
 from backend.logs.carmen import is_gzip, open_text, read_carmen_log
 from backend.logs.jsonl import read_jsonl_log
+from backend.logs.text_lines import numbered_lines
 
 SUPPORTED_FORMATS = (
     "ev3slam JSON Lines (.jsonl), CARMEN (.log, .clf, optionally gzip-compressed) "
@@ -74,13 +76,13 @@ def sniff_log_format(path: str | Path) -> tuple[str, int]:
     """("jsonl" | "carmen" | "breezy" | "unknown", number of the line that decided)."""
     with open_text(path) as stream:
         try:
-            for line_number, line in enumerate(stream, start=1):
+            for line_number, line in numbered_lines(stream, path):
                 tokens = line.split()
                 if tokens:
                     return _kind(line, tokens), line_number
                 if line_number >= SNIFF_MAX_LINES:
                     break
-        except (OSError, EOFError) as error:  # corrupt gzip stream
+        except (OSError, EOFError, zlib.error) as error:  # corrupt gzip stream
             raise LogFormatError(path, 1, f"cannot decompress the file ({error})") from None
     raise LogFormatError(path, 1, f"the file is empty; supported formats: {SUPPORTED_FORMATS}")
 

@@ -1,4 +1,5 @@
 import asyncio
+import time
 import json
 import logging
 import math
@@ -152,15 +153,16 @@ def test_exploring_the_arena_finishes_by_itself_when_it_is_explored(
 def test_speed_paces_by_robot_time(manager: SessionManager) -> None:
     session = arena(manager, max_steps=100, speed=1000.0)  # a step is seconds of robot time
 
-    async def scenario() -> float:
+    async def scenario() -> tuple[float, float]:
+        started = time.monotonic()
         await session.start()
-        await asyncio.sleep(0.3)
+        while session.steps < 2:  # however loaded the machine is
+            await asyncio.sleep(0.01)
         await session.pause()
-        return session.last_t
+        return session.last_t, time.monotonic() - started
 
-    robot_time_s = asyncio.run(scenario())
-    assert session.steps >= 1
-    assert robot_time_s <= 0.3 * 1000 + 20  # never ahead of wall time x factor (+ one step)
+    robot_time_s, wall_s = asyncio.run(scenario())
+    assert robot_time_s <= wall_s * 1000 + 20  # never ahead of wall time x factor (+ one step)
 
 
 def test_teleop_moves_the_true_pose(manager: SessionManager) -> None:
