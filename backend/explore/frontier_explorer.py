@@ -1,7 +1,7 @@
 """Frontier exploration (Yamauchi 1997): drive to the frontier that is worth it, one step per scan.
 
-Every call looks at the live SLAM map afresh: coarsen it (``grid_view``),
-run one planning wavefront from the robot (``path_planning``), find the
+Every call looks at the live SLAM map: coarsen it (``grid_view``, updated only
+where the map changed since the last call: ``view_updates``), run one planning wavefront from the robot (``path_planning``), find the
 frontiers (``frontiers``), and score each reachable one as explore_lite does,
 ``potential_scale * path cost - gain_scale * frontier length``. The robot
 turns to face the first straight segment of the path to the best one and
@@ -29,10 +29,11 @@ import numpy as np
 
 from backend.explore.actions import Action, Move, Rotate
 from backend.explore.frontiers import Frontier, find_frontiers
-from backend.explore.grid_view import FREE, exploration_view, well_seen
+from backend.explore.grid_view import FREE, well_seen
 from backend.explore.path_following import StepLimits, escape_step, step_along
 from backend.explore.path_planning import GridPlanner, Path, Wavefront
 from backend.explore.slam_view import SlamView
+from backend.explore.view_updates import IncrementalView, planner_reach_m
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose
@@ -126,6 +127,7 @@ class FrontierExplorer:
         self._seen_m2 = 0.0
         self._stopped = False
         self._retried_at_m2 = 0.0  # the well-seen area when the blacklist was last cleared
+        self._views = IncrementalView()  # the exploration view, updated where the map changed
 
     def next_actions(self, best_pose: Pose, grid: OccupancyGrid) -> list[Action] | None:
         """The moves to make before the next scan; None when no reachable frontier is left."""
@@ -143,7 +145,11 @@ class FrontierExplorer:
             self._last_pose = best_pose
             self._last_move_m = -s.bump_backoff_m
             return [Move(-s.bump_backoff_m)]
-        view = exploration_view(grid, cell_m=s.view_cell_m)
+        view = self._views.view(
+            grid,
+            cell_m=s.view_cell_m,
+            max_wall_distance_m=planner_reach_m(s.robot_radius_m + s.margin_m, s.shortcut_margin_m),
+        )
         planner = GridPlanner(
             view,
             robot_radius_m=s.robot_radius_m,

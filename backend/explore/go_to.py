@@ -27,9 +27,10 @@ import numpy as np
 
 from backend.explore.actions import Action
 from backend.explore.frontier_explorer import ExplorerSettings
-from backend.explore.grid_view import OCCUPIED, UNKNOWN, exploration_view
+from backend.explore.grid_view import OCCUPIED, UNKNOWN
 from backend.explore.path_following import StepLimits, escape_step, step_along
 from backend.explore.path_planning import GridPlanner, Path
+from backend.explore.view_updates import IncrementalView, planner_reach_m
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.pose import Pose
 
@@ -75,6 +76,7 @@ class GoTo:
         self._cancelled = False
         self._best_remaining_m = math.inf
         self._stalled_steps = 0
+        self._views = IncrementalView()  # the exploration view, updated where the map changed
 
     @property
     def status(self) -> GoalStatus:
@@ -152,7 +154,11 @@ class GoTo:
 
     def _planner(self, grid: OccupancyGrid) -> GridPlanner:
         s = self.settings
-        view = exploration_view(grid, cell_m=s.view_cell_m)
+        view = self._views.view(
+            grid,
+            cell_m=s.view_cell_m,
+            max_wall_distance_m=planner_reach_m(s.robot_radius_m + s.margin_m),
+        )
         return GridPlanner(view, robot_radius_m=s.robot_radius_m, margin_m=s.margin_m)
 
     def _target(self, planner: GridPlanner) -> tuple[tuple[float, float] | None, str | None]:

@@ -88,6 +88,7 @@ def exploration_view(
     cell_m: float = 0.04,
     wall_close_cells: int = 1,
     max_hole_cells: int = 9,
+    max_wall_distance_m: float | None = None,
 ) -> CellGrid:
     """The SLAM map coarsened to about ``cell_m`` cells, for frontiers and planning.
 
@@ -104,23 +105,90 @@ def exploration_view(
     coarse cells alone, a wall would grow to whole cells and the planner would close
     openings the robot fits through. The coarse blocks keep the fine grid's lower-left
     corner, so a block factor that divides the SLAM tile size keeps them in place as the
-    map grows.
+    map grows. With ``max_wall_distance_m``, distances at or beyond it read as inf: a
+    planner that looks no further (see ``view_updates.planner_reach_m``) decides the
+    same, and a change in the map then changes the view only near it (``view_updates``
+    keeps it up to date scan by scan). This function is the full computation, the
+    reference for the incremental one.
     """
-    factor = max(1, round(cell_m / grid.resolution_m))
-    fine_classes = grid.classes()
-    rows, cols = fine_classes.shape
-    coarse_rows, coarse_cols = -(-rows // factor), -(-cols // factor)
-    # Pad at the top and on the right: the lower-left corner, the origin, stays where it is.
-    padding = ((coarse_rows * factor - rows, 0), (0, coarse_cols * factor - cols))
-    blocks = (coarse_rows, factor, coarse_cols, factor)
-    classes_blocks = np.pad(fine_classes, padding, constant_values=UNKNOWN).reshape(blocks)
-    hits_blocks = np.pad(grid.log_odds > 0.0, padding).reshape(blocks)
+    factor = block_factor(cell_m, grid.resolution_m)
+    classes_blocks, hits_blocks = fine_blocks(map_classes(grid), grid.log_odds > 0.0, factor)
+    wall, free_share = block_evidence(classes_blocks, hits_blocks)
+    classes, closed = coarse_classes(wall, free_share, wall_close_cells, max_hole_cells)
+    fine_distance_m = fine_wall_distance_m(
+        fine_walls(hits_blocks, wall, closed), grid.resolution_m, max_wall_distance_m
+    )
+    wall_distance_m, centre_wall_distance_m = block_wall_distances_m(fine_distance_m, factor)
+    return CellGrid(
+        classes,
+        grid.origin_xy_m,
+        grid.resolution_m * factor,
+        free_share,
+        wall_distance_m=wall_distance_m,
+        centre_wall_distance_m=centre_wall_distance_m,
+        fine_wall_distance_m=fine_distance_m,
+        fine_resolution_m=grid.resolution_m,
+    )
 
-    wall = (classes_blocks == OCCUPIED).any(axis=(1, 3)) | (hits_blocks.sum(axis=(1, 3)) >= 2)
-    free_share = (classes_blocks == FREE).mean(axis=(1, 3))
-    seen_free = free_share > 0.0
-    classes = np.full((coarse_rows, coarse_cols), UNKNOWN, dtype=np.int8)
-    classes[seen_free] = FREE
+
+# The stages of the view, each local, so that ``view_updates`` can run them on a window.
+
+
+def block_factor(cell_m: float, resolution_m: float) -> int:
+    """Fine cells per side of a view cell."""
+    return max(1, round(cell_m / resolution_m))
+
+
+def map_classes(grid: OccupancyGrid) -> np.ndarray:
+    """``grid.classes()`` in a third of the time (it runs on the whole map every scan)."""
+    if not grid.occupied_log_odds > grid.free_log_odds:
+        return grid.classes()
+    occupied = (grid.log_odds >= grid.occupied_log_odds).view(np.int8)
+    not_free = (~(grid.log_odds <= grid.free_log_odds)).view(np.int8)
+    # 1 - 1 for occupied cells (never free with these thresholds), 0 - 0 free, 0 - 1 unknown.
+    return occupied * np.int8(2) - not_free
+
+
+def fine_blocks(
+    fine_classes: np.ndarray, hits: np.ndarray, factor: int, pad_top: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Classes and hit mask as blocks ``(rows, factor, cols, factor)``, padded with unknown
+    cells without hits at the top and on the right (the lower-left corner, the origin, stays
+    where it is); ``pad_top``: rows to pad at the top (default: up to a whole block)."""
+    rows, cols = fine_classes.shape
+    top = -rows % factor if pad_top is None else pad_top
+    padding = ((top, 0), (0, -cols % factor))
+    blocks = ((rows + top) // factor, factor, (cols + padding[1][1]) // factor, factor)
+    classes_blocks = np.pad(fine_classes, padding, constant_values=UNKNOWN).reshape(blocks)
+    return classes_blocks, np.pad(hits, padding).reshape(blocks)
+
+
+def block_evidence(
+    classes_blocks: np.ndarray, hits_blocks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per block: wall (an occupied cell or two hits) and the share of its cells seen free."""
+    wall = (_block_count(classes_blocks == OCCUPIED) > 0) | (_block_count(hits_blocks) >= 2)
+    cells = classes_blocks.shape[1] * classes_blocks.shape[3]
+    return wall, _block_count(classes_blocks == FREE) / cells
+
+
+def _block_count(mask_blocks: np.ndarray) -> np.ndarray:
+    """True cells per block of ``(rows, f, cols, f)``: a sum of strided slices, several times
+    faster than a reduction over the short block axes."""
+    rows, f, cols, _ = mask_blocks.shape
+    count = np.zeros((rows, cols), dtype=np.int32)
+    for i in range(f):
+        for j in range(f):
+            count += mask_blocks[:, i, :, j]
+    return count
+
+
+def coarse_classes(
+    wall: np.ndarray, free_share: np.ndarray, wall_close_cells: int, max_hole_cells: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The view's classes, and the unknown cells closed into walls."""
+    classes = np.full(wall.shape, UNKNOWN, dtype=np.int8)
+    classes[free_share > 0.0] = FREE
     classes[wall] = OCCUPIED
     closed = np.zeros_like(wall)
     if wall_close_cells > 0 and wall.any():
@@ -132,34 +200,55 @@ def exploration_view(
         classes[closed] = OCCUPIED
     if max_hole_cells > 0:
         classes[small_enclosed_holes(classes == UNKNOWN, max_hole_cells)] = FREE
-    # Walls at the fine scale: the hits inside wall blocks, and closed gaps as whole blocks.
-    fine_walls = (hits_blocks & wall[:, None, :, None]) | closed[:, None, :, None]
-    fine_distance_m = _fine_wall_distance_m(fine_walls, grid.resolution_m)
-    by_block = fine_distance_m.reshape(coarse_rows, factor, coarse_cols, factor)
-    # The centre of a block is a point of each of its middle cells (the one in the middle for
-    # an odd factor, the four around its centre for an even one): every one's bound holds.
-    middle = slice((factor - 1) // 2, factor // 2 + 1)
-    return CellGrid(
-        classes,
-        grid.origin_xy_m,
-        grid.resolution_m * factor,
-        free_share,
-        wall_distance_m=by_block.min(axis=(1, 3)),
-        centre_wall_distance_m=by_block[:, middle, :, middle].max(axis=(1, 3)),
-        fine_wall_distance_m=fine_distance_m,
-        fine_resolution_m=grid.resolution_m,
-    )
+    return classes, closed
 
 
-def _fine_wall_distance_m(fine_walls: np.ndarray, resolution_m: float) -> np.ndarray:
-    """Per fine cell of ``fine_walls`` (rows, f, cols, f), a lower bound on the distance from
-    any point of it to any point of a wall cell: centre distances less a diagonal."""
-    rows, f, cols, _ = fine_walls.shape
-    walls = np.broadcast_to(fine_walls, (rows, f, cols, f)).reshape(rows * f, cols * f)
+def fine_walls(hits_blocks: np.ndarray, wall: np.ndarray, closed: np.ndarray) -> np.ndarray:
+    """Walls at the fine scale, rows-down ``(rows * factor, cols * factor)``: the hits inside
+    wall blocks, and closed gaps as whole blocks."""
+    rows, f, cols, _ = hits_blocks.shape
+    walls = (hits_blocks & wall[:, None, :, None]) | closed[:, None, :, None]
+    return walls.reshape(rows * f, cols * f)
+
+
+def fine_wall_distance_m(
+    walls: np.ndarray, resolution_m: float, max_wall_distance_m: float | None = None
+) -> np.ndarray:
+    """Per fine cell, a lower bound on the distance from any point of it to any point of a
+    wall cell: centre distances less a diagonal; at or beyond ``max_wall_distance_m``, inf."""
     if not walls.any():
         return np.full(walls.shape, np.inf)
     distance_m = ndimage.distance_transform_edt(~walls) * resolution_m
-    return np.maximum(distance_m - math.sqrt(2.0) * resolution_m, 0.0)
+    distance_m = np.maximum(distance_m - math.sqrt(2.0) * resolution_m, 0.0)
+    if max_wall_distance_m is not None:
+        distance_m[distance_m >= max_wall_distance_m] = np.inf
+    return distance_m
+
+
+def block_wall_distances_m(
+    fine_distance_m: np.ndarray, factor: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per block, the bound for all its points (the least over its cells) and for its centre.
+
+    The centre of a block is a point of each of its middle cells (the one in the middle for
+    an odd factor, the four around its centre for an even one): every one's bound holds."""
+    # Reduced along columns, then rows, over strided slices: a reduction over the short block
+    # axes of a (rows, f, cols, f) reshape is several times slower.
+    middle = range((factor - 1) // 2, factor // 2 + 1)
+    least = _reduce_blocks(np.minimum, fine_distance_m, factor, range(factor))
+    centre = _reduce_blocks(np.maximum, fine_distance_m, factor, middle)
+    return least, centre
+
+
+def _reduce_blocks(ufunc: np.ufunc, fine: np.ndarray, factor: int, offsets: range) -> np.ndarray:
+    """``ufunc`` over the cells of each block at the given row and column offsets in it."""
+    by_cols = fine[:, offsets[0] :: factor].copy()
+    for j in offsets[1:]:
+        ufunc(by_cols, fine[:, j::factor], out=by_cols)
+    out = by_cols[offsets[0] :: factor].copy()
+    for i in offsets[1:]:
+        ufunc(out, by_cols[i::factor], out=out)
+    return out
 
 
 def well_seen(

@@ -6,7 +6,11 @@ from backend.explore.grid_view import (
     OCCUPIED,
     UNKNOWN,
     CellGrid,
+    block_evidence,
+    block_wall_distances_m,
     exploration_view,
+    fine_blocks,
+    map_classes,
     small_enclosed_holes,
     well_seen,
 )
@@ -101,3 +105,46 @@ def test_wall_distances_come_from_the_fine_map_not_from_whole_coarse_cells() -> 
     assert view.wall_distance_m[0, 1] == pytest.approx(0.03 - diagonal_m)
     # Whole coarse cells would have put the wall much closer: two cells less their diagonal.
     assert view.wall_distance_m[0, 2] > 0.08 - np.sqrt(2.0) * 0.04 + 0.03
+
+
+def test_map_classes_are_the_grids_own() -> None:
+    rng = np.random.default_rng(0)
+    log_odds = rng.choice([-2.0, -0.35, -0.2, 0.0, 0.85, 1.2, 3.0, np.nan], size=(30, 40))
+    grid = occupancy(log_odds)
+    assert np.array_equal(map_classes(grid), grid.classes())
+    odd = OccupancyGrid(grid.log_odds, (0.0, 0.0), 0.01, occupied_log_odds=-1.0, free_log_odds=1.0)
+    assert np.array_equal(map_classes(odd), odd.classes())  # thresholds the other way round
+
+
+@pytest.mark.parametrize("factor", [1, 2, 3, 4, 5])
+def test_block_reductions_are_those_over_each_block(factor: int) -> None:
+    rng = np.random.default_rng(factor)
+    classes = rng.choice(
+        np.array([FREE, OCCUPIED, UNKNOWN], dtype=np.int8), size=(7 * factor, 9 * factor)
+    )
+    hits = rng.random(classes.shape) < 0.1
+    classes_blocks, hits_blocks = fine_blocks(classes, hits, factor)
+    wall, free_share = block_evidence(classes_blocks, hits_blocks)
+    assert np.array_equal(
+        wall, (classes_blocks == OCCUPIED).any(axis=(1, 3)) | (hits_blocks.sum(axis=(1, 3)) >= 2)
+    )
+    assert np.array_equal(free_share, (classes_blocks == FREE).mean(axis=(1, 3)))
+    distance_m = rng.random(classes.shape)
+    least, centre = block_wall_distances_m(distance_m, factor)
+    by_block = distance_m.reshape(7, factor, 9, factor)
+    middle = slice((factor - 1) // 2, factor // 2 + 1)
+    assert np.array_equal(least, by_block.min(axis=(1, 3)))
+    assert np.array_equal(centre, by_block[:, middle, :, middle].max(axis=(1, 3)))
+
+
+def test_capped_wall_distances_read_inf_from_the_cap_on() -> None:
+    log_odds = np.full((8, 40), MISS)
+    log_odds[:, 1] = 2 * HIT
+    grid = occupancy(log_odds)
+    full, capped = exploration_view(grid), exploration_view(grid, max_wall_distance_m=0.2)
+    assert full.fine_wall_distance_m is not None and capped.fine_wall_distance_m is not None
+    near = full.fine_wall_distance_m < 0.2
+    assert near.any() and not near.all()
+    assert np.array_equal(capped.fine_wall_distance_m[near], full.fine_wall_distance_m[near])
+    assert np.isinf(capped.fine_wall_distance_m[~near]).all()
+    assert np.array_equal(capped.classes, full.classes)

@@ -1,8 +1,8 @@
 import asyncio
-import time
 import json
 import logging
 import math
+import time
 from pathlib import Path
 
 import numpy as np
