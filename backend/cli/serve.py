@@ -8,6 +8,7 @@ from pathlib import Path
 
 from backend.service.access import AccessPolicy, check_token, is_loopback, load_or_create_token
 from backend.service.config import ServiceSettings
+from backend.service.storage import StorageQuota
 
 DEFAULTS = ServiceSettings()
 LOG_LEVELS = ("debug", "info", "warning", "error")
@@ -41,6 +42,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULTS.max_steps,
         help=f"largest step limit a session may ask for (default: {DEFAULTS.max_steps})",
     )
+    quota = DEFAULTS.storage_quota
+    for flag, default, what in (
+        ("--max-stored-worlds", quota.max_worlds, "uploaded worlds kept"),
+        ("--max-stored-logs", quota.max_logs, "uploaded logs kept"),
+        ("--max-stored-sessions", quota.max_sessions, "sessions kept, in every state"),
+    ):
+        parser.add_argument(
+            flag,
+            type=int,
+            default=default,
+            help=f"{what}; one more answers 507 (default: {default})",
+        )
+    parser.add_argument(
+        "--max-data-gb",
+        type=float,
+        default=quota.max_data_bytes / 1024**3,
+        help="gigabytes the data directory may hold; an upload or session beyond answers 507 "
+        f"(default: {quota.max_data_bytes / 1024**3:g})",
+    )
     parser.add_argument(
         "--token",
         help="the token that signs in (at least 16 characters; default: the one kept in "
@@ -60,6 +80,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "the machine's name on the network (repeat for more)",
     )
     parser.add_argument(
+        "--ev3-networks",
+        action="append",
+        metavar="CIDR,...",
+        help="the networks EV3 sessions may connect into; every address a session's host "
+        "resolves to must lie in one (comma-separated or repeated; default: "
+        f"{','.join(DEFAULTS.ev3_networks)}: loopback, link-local and private ranges)",
+    )
+    parser.add_argument(
         "--log-level",
         choices=LOG_LEVELS,
         default="info",
@@ -71,6 +99,13 @@ def configure_logging(level: str) -> None:
     """One line per record on stderr, for the service and uvicorn alike: uvicorn is started
     without a logging configuration of its own, so its loggers propagate to this one."""
     logging.basicConfig(level=level.upper(), format=LOG_FORMAT)
+
+
+def ev3_networks(values: list[str] | None) -> tuple[str, ...]:
+    """The CIDRs of ``--ev3-networks`` (each comma-separated), or the default without it."""
+    if values is None:
+        return DEFAULTS.ev3_networks
+    return tuple(part.strip() for value in values for part in value.split(",") if part.strip())
 
 
 def access_policy(args: argparse.Namespace) -> AccessPolicy:
@@ -102,6 +137,13 @@ def run(args: argparse.Namespace) -> int:
             max_running_sessions=args.max_sessions,
             max_particles=args.max_particles,
             max_steps=args.max_steps,
+            storage_quota=StorageQuota(
+                max_worlds=args.max_stored_worlds,
+                max_logs=args.max_stored_logs,
+                max_sessions=args.max_stored_sessions,
+                max_data_bytes=int(args.max_data_gb * 1024**3),
+            ),
+            ev3_networks=ev3_networks(args.ev3_networks),
         )
     except ValueError as error:
         print(f"error: {error}")

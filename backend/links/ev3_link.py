@@ -15,7 +15,7 @@ import contextlib
 import logging
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,8 +31,11 @@ from backend.links.agent_channel import (
     DEFAULT_AGENT_PORT,
     PROTOCOL_VERSION,
     AgentChannel,
+    AgentUnreachableError,
     AuthenticationError,
     ChannelTiming,
+    IncompatibleAgentError,
+    SocketAddress,
 )
 from backend.links.base import LinkError
 from backend.slam.geometry import RobotGeometry, SensorGeometry
@@ -43,12 +46,18 @@ from backend.slam.pose import Pose
 __all__ = [
     "DEFAULT_AGENT_PORT",
     "PROTOCOL_VERSION",
+    "AgentUnreachableError",
     "AuthenticationError",
     "ChannelTiming",
     "EV3Link",
     "EV3Status",
+    "IncompatibleAgentError",
+    "SocketAddress",
     "ranges_from_raw",
 ]
+
+ROBOT_FIELDS = ("wheel_diameter_m", "axle_track_m", "sensor", "turret_angles_deg")
+"""What the welcome's ``robot`` (the agent's calibration) must hold."""
 
 log = logging.getLogger(__name__)
 
@@ -74,12 +83,14 @@ class EV3Link:
         client_id: str | None = None,
         timing: ChannelTiming = ChannelTiming(),
         on_connection_change: Callable[[bool, str | None], None] | None = None,
+        addresses: Sequence[SocketAddress] | None = None,
     ) -> None:
         """Connects at once (LinkError if the agent cannot be reached within
         ``timing.connect_timeout_s``).
 
         ``on_connection_change(connected, reason)`` is called from a background thread
         whenever the link goes down or comes back, so a session can pause and say why.
+        ``addresses``: connect there, resolved and checked beforehand, not to ``host``.
         """
         self._odometry_lock = threading.Lock()  # fed on the channel's reader thread
         self._odometry: WheelOdometry | None = None  # one per agent lifetime, from welcome
@@ -100,6 +111,7 @@ class EV3Link:
             on_connection_change=on_connection_change,
             client_id=client_id,
             timing=timing,
+            addresses=addresses,
         )
         self.channel.connect()
 
@@ -250,15 +262,7 @@ class EV3Link:
     def _adopt_welcome(self, welcome: dict[str, Any], new_agent: bool) -> None:
         """Robot and sensor from the agent's calibration; a new agent's counts start from zero,
         so odometry starts a new baseline where the robot stands."""
-        robot = welcome["robot"]
-        self._robot = RobotGeometry(
-            wheel_diameter_m=float(robot["wheel_diameter_m"]),
-            axle_track_m=float(robot["axle_track_m"]),
-            radius_m=float(robot.get("robot_radius_m", 0.07)),
-            encoder_counts_per_rev=int(robot.get("counts_per_rev", 360)),
-        )
-        angles = tuple(math.radians(float(a)) for a in robot["turret_angles_deg"])
-        self._sensor = ev3_sensor_geometry(str(robot["sensor"]), angles)
+        self._robot, self._sensor = _calibration(welcome)
         if new_agent:
             with self._odometry_lock:
                 start = self._odometry.pose if self._odometry is not None else Pose(0.0, 0.0, 0.0)
@@ -313,6 +317,40 @@ class EV3Link:
             ranges_m=ranges_m,
             truth=Pose(*(float(v) for v in truth)) if truth is not None else None,
         )
+
+
+def _calibration(welcome: dict[str, Any]) -> tuple[RobotGeometry, SensorGeometry]:
+    """The robot and its sensor from the welcome; IncompatibleAgentError (not a KeyError,
+    which would answer 500) when the agent sends less than this server needs."""
+    robot = welcome.get("robot")
+    if not isinstance(robot, dict):
+        raise IncompatibleAgentError(
+            "the EV3 agent's welcome lacks robot (its calibration): an ev3_agent of another version?"
+        )
+    missing = [f"robot.{name}" for name in ROBOT_FIELDS if name not in robot]
+    if missing:
+        raise IncompatibleAgentError(
+            f"the EV3 agent's welcome lacks {', '.join(missing)}: an ev3_agent of another version?"
+        )
+    try:
+        geometry = RobotGeometry(
+            wheel_diameter_m=float(robot["wheel_diameter_m"]),
+            axle_track_m=float(robot["axle_track_m"]),
+            radius_m=float(robot.get("robot_radius_m", 0.07)),
+            encoder_counts_per_rev=int(robot.get("counts_per_rev", 360)),
+        )
+        lengths_m = (geometry.wheel_diameter_m, geometry.axle_track_m, geometry.radius_m)
+        if not all(math.isfinite(v) and v > 0 for v in lengths_m):
+            raise ValueError(f"wheel, axle and radius must be positive lengths, not {lengths_m}")
+        if geometry.encoder_counts_per_rev < 1:
+            raise ValueError(f"counts_per_rev is {geometry.encoder_counts_per_rev}, not a count")
+        angles = tuple(math.radians(float(a)) for a in robot["turret_angles_deg"])
+        sensor = ev3_sensor_geometry(str(robot["sensor"]), angles)
+    except (TypeError, ValueError, OverflowError) as error:
+        raise IncompatibleAgentError(
+            f"the EV3 agent's robot calibration cannot be used: {error}"
+        ) from None
+    return geometry, sensor
 
 
 def ranges_from_raw(values: list[float], unit: str) -> np.ndarray:

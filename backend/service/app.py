@@ -43,7 +43,7 @@ def create_app(
     ``access`` guards it (``backend.service.access``); by default it answers loopback host
     names only and same-origin writes, with no token: ``serve`` adds the token."""
     settings = settings if settings is not None else ServiceSettings()
-    storage = Storage(data_dir)
+    storage = Storage(data_dir, settings.storage_quota)
     worlds = WorldCatalogue(storage, bundled_worlds)
     manager = SessionManager(storage, worlds, settings)
 

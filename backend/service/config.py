@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from backend.service.robot_targets import DEFAULT_EV3_NETWORKS, parse_networks
+from backend.service.storage import StorageQuota
 from backend.sim.world import MAX_IMAGE_BYTES, MAX_IMAGE_SIDE_PX, MAX_YAML_BYTES
 
 
 @dataclass(frozen=True)
 class ServiceSettings:
-    """Bounds that protect the machine (sessions, particles, steps, upload sizes) and the
-    snapshot and frame rates."""
+    """Bounds that protect the machine (sessions, particles, steps, upload sizes), the
+    snapshot and frame rates, and where EV3 sessions may connect (docs/security.md)."""
 
     max_running_sessions: int = 8  # beyond this, starting one more answers 429
     max_live_sessions: int = 32  # ended sessions beyond this are dropped from memory (kept on disk)
@@ -22,6 +24,9 @@ class ServiceSettings:
     max_image_side_px: int = MAX_IMAGE_SIDE_PX
     max_yaml_bytes: int = MAX_YAML_BYTES
     max_log_bytes: int = 200 * 1024 * 1024  # uploaded logs for replay
+    storage_quota: StorageQuota = field(default_factory=StorageQuota)  # what is kept on disk
+    ev3_networks: tuple[str, ...] = DEFAULT_EV3_NETWORKS  # CIDRs EV3 sessions may connect into
+    ev3_connect_timeout_s: float = 5.0  # an agent's answer; every failed connect takes this long
 
     def __post_init__(self) -> None:
         if (
@@ -33,3 +38,7 @@ class ServiceSettings:
             raise ValueError("session limits must be at least 1")
         if self.snapshot_interval_s <= 0 or self.max_frames_per_s <= 0:
             raise ValueError("snapshot interval and frame rate must be positive")
+        object.__setattr__(self, "ev3_networks", tuple(self.ev3_networks))  # a list, hashable
+        parse_networks(self.ev3_networks)  # ValueError naming --ev3-networks
+        if not self.ev3_connect_timeout_s > 0:
+            raise ValueError("the EV3 connect timeout must be positive")

@@ -226,6 +226,12 @@ async def download(sessions: Sessions, session_id: str, file_name: str) -> FileR
     return FileResponse(path, media_type=MEDIA_TYPES.get(file_name), filename=file_name)
 
 
+@router.delete("/logs/{log_id}", status_code=204, tags=["logs"], responses={404: {}})
+def delete_log(sessions: Sessions, log_id: str) -> None:
+    """Delete an uploaded log; sessions that replayed it keep their own recording."""
+    sessions.delete_log(log_id)
+
+
 @router.post("/logs", status_code=201, response_model=CreatedOut, tags=["logs"])
 async def upload_log(
     sessions: Sessions,

@@ -9,7 +9,7 @@ from fastapi.responses import Response
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from backend.service.dependencies import Settings, Worlds
+from backend.service.dependencies import Sessions, Settings, Worlds
 from backend.service.errors import ServiceError
 from backend.service.worlds import WorldCatalogue, WorldInfo
 
@@ -94,6 +94,12 @@ async def upload_world(
         start=(start_x, start_y, start_theta),
     )
     return CreatedOut(id=world_id)
+
+
+@router.delete("/{world_id}", status_code=204, responses={404: {}, 409: {}})
+def delete_world(sessions: Sessions, world_id: str) -> None:
+    """Delete an uploaded world (bundled ones stay, and so does one a session runs on)."""
+    sessions.delete_world(world_id)
 
 
 @router.get("/{world_id}", response_model=WorldOut)

@@ -20,13 +20,14 @@ from typing import Any
 
 from backend.explore.registry import POLICY_NAMES, make_policy
 from backend.links.base import LinkError
-from backend.links.ev3_link import DEFAULT_AGENT_PORT, AuthenticationError, EV3Link
+from backend.links.ev3_link import DEFAULT_AGENT_PORT, ChannelTiming, EV3Link
 from backend.links.replay_link import ReplayLink
 from backend.links.sim_link import open_sim_link
 from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
 from backend.service.config import ServiceSettings
 from backend.service.errors import ControlError, ServiceError
+from backend.service.robot_targets import RobotTarget, RobotTargets
 from backend.service.session import Session
 from backend.service.session_run import SessionConfig, Source, SourceFactory
 from backend.service.session_state import SessionState
@@ -48,6 +49,7 @@ class SessionManager:
         self.storage = storage
         self.worlds = worlds
         self.settings = settings
+        self.robot_targets = RobotTargets(settings.ev3_networks)  # where EV3 sessions may connect
         self._live: dict[str, Session] = {}
         # Steps and snapshots of running sessions: one worker each, plus some for controls of
         # paused ones, so that a slow robot never waits behind asyncio's small default pool.
@@ -82,8 +84,10 @@ class SessionManager:
     def create(self, config: SessionConfig, *, ev3_token: str | None = None) -> Session:
         """Check the request against the limits and open its source; ServiceError if refused."""
         self._check_bounds(config)
+        self.storage.check_room("session")
         session_id = new_id()
         holder: list[Session] = []
+        connecting: contextlib.AbstractContextManager[None] = contextlib.nullcontext()
         if config.source == "ev3":
             if config.world_id is not None or config.log_id is not None:
                 raise ServiceError(
@@ -95,7 +99,11 @@ class SessionManager:
                 raise ServiceError(
                     422, f"policy must be one of {', '.join(POLICY_NAMES)}, not {config.policy!r}"
                 )
-            opener = self._ev3_opener(config, ev3_token, holder)
+            target = self.robot_targets.check(
+                config.ev3_host, int(config.ev3_port or DEFAULT_AGENT_PORT)
+            )
+            connecting = self.robot_targets.connecting(target)  # 502/429 for the link's errors
+            opener = self._ev3_opener(config, ev3_token, holder, target)
         elif config.source == "log" and config.log_id is None:
             raise ServiceError(
                 422, "a log session needs log_id (from POST /api/logs, or a session id)"
@@ -125,22 +133,15 @@ class SessionManager:
                 422, "give world_id (a world from GET /api/worlds) or log_id (a log to replay)"
             )
         try:
-            session = Session(
-                session_id,
-                config,
-                opener,
-                self.storage,
-                snapshot_interval_s=self.settings.snapshot_interval_s,
-                executor=self._workers,
-            )
-        except AuthenticationError as error:
-            raise ServiceError(502, f"the EV3 agent refused the connection: {error}") from None
-        except LinkError as error:
-            raise ServiceError(
-                502,
-                f"cannot reach the EV3 agent at {config.ev3_host}:{config.ev3_port}: {error} — "
-                "is ev3_agent.py running there, and is the address right?",
-            ) from None
+            with connecting:
+                session = Session(
+                    session_id,
+                    config,
+                    opener,
+                    self.storage,
+                    snapshot_interval_s=self.settings.snapshot_interval_s,
+                    executor=self._workers,
+                )
         except LogFormatError as error:
             raise ServiceError(
                 422, f"the log cannot be replayed: {error.problem} (line {error.line_number})"
@@ -197,10 +198,12 @@ class SessionManager:
         return open_source
 
     def _ev3_opener(
-        self, config: SessionConfig, token: str, holder: list[Session]
+        self, config: SessionConfig, token: str, holder: list[Session], target: RobotTarget
     ) -> SourceFactory:
-        """Connect to an ev3_agent over TCP; the token stays in this closure, never on disk."""
-        host, port = str(config.ev3_host), int(config.ev3_port or DEFAULT_AGENT_PORT)
+        """Connect to an ev3_agent over TCP, at the addresses checked (never resolved again);
+        the token stays in this closure, never on disk."""
+        host, port = target.host, target.port
+        timing = ChannelTiming(connect_timeout_s=self.settings.ev3_connect_timeout_s)
         policy_name = config.policy
         assert policy_name is not None
 
@@ -209,7 +212,14 @@ class SessionManager:
                 holder[0].link_changed(connected, reason)
 
         def open_source() -> Source:
-            link = EV3Link(host, port, token, on_connection_change=changed)
+            link = EV3Link(
+                host,
+                port,
+                token,
+                on_connection_change=changed,
+                addresses=target.addresses,
+                timing=timing,
+            )
             policy = make_policy(policy_name, link.sensor, link.robot)
             meta = {"source": "ev3", "agent": f"{host}:{port}", "policy": policy_name}
             return Source(link=link, policy=policy, meta=meta, kind="ev3")
@@ -254,6 +264,7 @@ class SessionManager:
 
     def add_log(self, data: bytes, name: str) -> str:
         """Store an uploaded log under a new id after checking that every line of it reads."""
+        self.storage.check_room("log", len(data))
         log_id = new_id()
         path = self.storage.log_path(log_id)
         path.write_bytes(data)
@@ -357,6 +368,27 @@ class SessionManager:
             actions = ", ".join((*CONTROL_ACTIONS, *STEERING_ACTIONS))
             raise ServiceError(422, f"unknown action {action!r}; use one of {actions}")
         return session
+
+    def delete_world(self, world_id: str) -> None:
+        """Delete an uploaded world; the bundled ones and one that a session runs on stay."""
+        if not self.worlds.exists(world_id):
+            raise ServiceError(404, f"no world with id {world_id!r}; GET /api/worlds lists them")
+        if self.worlds.is_bundled(world_id):
+            raise ServiceError(409, f"{world_id!r} is a bundled world; only uploaded ones go")
+        using = [
+            s.id for s in self._live.values() if s.config.world_id == world_id and s.state.active
+        ]
+        if using:
+            raise ServiceError(
+                409, f"session {using[0]} runs on this world; stop or delete it first"
+            )
+        self.worlds.delete(world_id)
+
+    def delete_log(self, log_id: str) -> None:
+        """Delete an uploaded log (sessions that replayed it keep their own recording)."""
+        if self.storage.get_log(log_id) is None:
+            raise ServiceError(404, f"no uploaded log with id {log_id!r}")
+        self.storage.delete_log(log_id)
 
     async def start_new(self, session_id: str) -> None:
         """Start a session just created to run at once; if it may not (another request took

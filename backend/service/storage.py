@@ -22,8 +22,9 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
+from backend.service.errors import ServiceError
 from backend.service.session_state import FinishReason, SessionState
 
 DB_NAME = "ev3slam.sqlite3"
@@ -113,8 +114,9 @@ class SessionRecord:
 class Storage:
     """The SQLite database and the file tree beside it."""
 
-    def __init__(self, data_dir: Path) -> None:
+    def __init__(self, data_dir: Path, quota: StorageQuota | None = None) -> None:
         self.data_dir = data_dir
+        self.quota = quota if quota is not None else StorageQuota()
         data_dir.mkdir(parents=True, exist_ok=True)
         for folder in ("worlds", "logs", "sessions"):
             (data_dir / folder).mkdir(exist_ok=True)
@@ -280,6 +282,72 @@ class Storage:
     def delete_session(self, session_id: str) -> None:
         with self._lock:
             self._db.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
+
+    # ----------------------------------------------------------- deleting, quota
+
+    def delete_world(self, world_id: str) -> None:
+        """The record first (the world is gone for every reader), then its files."""
+        with self._lock:
+            self._db.execute("DELETE FROM worlds WHERE id = ?", (world_id,))
+        self.world_image_path(world_id).unlink(missing_ok=True)
+        self.world_yaml_path(world_id).unlink(missing_ok=True)
+
+    def delete_log(self, log_id: str) -> None:
+        with self._lock:
+            self._db.execute("DELETE FROM logs WHERE id = ?", (log_id,))
+        self.log_path(log_id).unlink(missing_ok=True)
+
+    def count(self, kind: StoredKind) -> int:
+        table = {"world": "worlds", "log": "logs", "session": "sessions"}[kind]
+        with self._lock:
+            return int(self._db.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0])
+
+    def used_bytes(self) -> int:
+        """Bytes of every file in the data directory (the database among them)."""
+        return sum(p.stat().st_size for p in self.data_dir.rglob("*") if p.is_file())
+
+    def check_room(self, kind: StoredKind, incoming_bytes: int = 0) -> None:
+        """QuotaError unless one more world, log or session (of ``incoming_bytes``) fits."""
+        limit = self.quota.max_count(kind)
+        if self.count(kind) >= limit:
+            raise QuotaError(
+                f"the server keeps at most {limit} {kind}s; delete one first "
+                f"(DELETE /api/{kind}s/ID, or in the dashboard)"
+            )
+        used = self.used_bytes()
+        if used + incoming_bytes > self.quota.max_data_bytes:
+            raise QuotaError(
+                f"the data directory holds {used / 1024**3:.2f} GB of its "
+                f"{self.quota.max_data_bytes / 1024**3:.2f} GB; delete sessions, logs or worlds "
+                "first"
+            )
+
+
+StoredKind = Literal["world", "log", "session"]
+
+
+@dataclass(frozen=True)
+class StorageQuota:
+    """How much the data directory may hold: records of each kind and bytes in all."""
+
+    max_worlds: int = 200
+    max_logs: int = 200
+    max_sessions: int = 1000  # in every state, live or restored
+    max_data_bytes: int = 20 * 1024**3
+
+    def __post_init__(self) -> None:
+        if min(self.max_worlds, self.max_logs, self.max_sessions, self.max_data_bytes) < 1:
+            raise ValueError("the storage quota's counts and bytes must be at least 1")
+
+    def max_count(self, kind: StoredKind) -> int:
+        return {"world": self.max_worlds, "log": self.max_logs, "session": self.max_sessions}[kind]
+
+
+class QuotaError(ServiceError):
+    """507 Insufficient Storage, in words: what is full and what to delete."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(507, detail)
 
 
 def _checked(value: str) -> str:

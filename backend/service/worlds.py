@@ -12,8 +12,10 @@ import re
 import tempfile
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import yaml
 from PIL import Image, UnidentifiedImageError
@@ -36,6 +38,7 @@ from backend.sim.world import (
 )
 from backend.slam.pose import Pose
 
+_V = TypeVar("_V")
 _NAME_RE = re.compile(r"[^A-Za-z0-9 ._-]+")
 
 
@@ -58,14 +61,32 @@ class WorldInfo:
     created: float | None
 
 
+CACHED_WORLDS = 16  # worlds (and their PNGs) kept decoded in memory, least recently used out
+
+
+def _recall(cache: OrderedDict[str, _V], key: str) -> _V | None:
+    value = cache.get(key)
+    if value is not None:
+        cache.move_to_end(key)
+    return value
+
+
+def _keep(cache: OrderedDict[str, _V], key: str, value: _V) -> None:
+    cache[key] = value
+    cache.move_to_end(key)
+    while len(cache) > CACHED_WORLDS:
+        cache.popitem(last=False)
+
+
 class WorldCatalogue:
     """Bundled and uploaded worlds by id; loaded worlds are cached (they are immutable)."""
 
     def __init__(self, storage: Storage, bundled_dir: Path = BUNDLED_WORLDS_DIR) -> None:
         self._storage = storage
         self._bundled = {p.stem: p for p in sorted(bundled_dir.glob("*.yaml"))}
-        self._cache: dict[str, World] = {}
-        self._png: dict[str, bytes] = {}
+        # Least recently used first; a 4096 x 4096 world is 16 MB, so the cache is bounded.
+        self._cache: OrderedDict[str, World] = OrderedDict()
+        self._png: OrderedDict[str, bytes] = OrderedDict()
         self._lock = threading.Lock()
 
     def ids(self) -> list[str]:
@@ -96,7 +117,7 @@ class WorldCatalogue:
     def load(self, world_id: str) -> World:
         """The World for an id; KeyError if there is none."""
         with self._lock:
-            cached = self._cache.get(world_id)
+            cached = _recall(self._cache, world_id)
         if cached is not None:
             return cached
         if world_id in self._bundled:
@@ -106,13 +127,13 @@ class WorldCatalogue:
         else:
             raise KeyError(world_id)
         with self._lock:
-            self._cache[world_id] = world
+            _keep(self._cache, world_id, world)
         return world
 
     def image_png(self, world_id: str) -> bytes:
         """The world's walls as PNG (black = wall), whatever format it was given in."""
         with self._lock:
-            cached = self._png.get(world_id)
+            cached = _recall(self._png, world_id)
         if cached is not None:
             return cached
         if world_id in self._bundled:
@@ -122,8 +143,18 @@ class WorldCatalogue:
         else:
             raise KeyError(world_id)
         with self._lock:
-            self._png[world_id] = data
+            _keep(self._png, world_id, data)
         return data
+
+    def is_bundled(self, world_id: str) -> bool:
+        return world_id in self._bundled
+
+    def delete(self, world_id: str) -> None:
+        """Forget an uploaded world and remove its files (sessions made on it keep theirs)."""
+        with self._lock:
+            self._cache.pop(world_id, None)
+            self._png.pop(world_id, None)
+        self._storage.delete_world(world_id)
 
     def upload(
         self,
@@ -142,6 +173,7 @@ class WorldCatalogue:
                 f"{MAX_IMAGE_BYTES // (1024 * 1024)} MB — save it as a black-and-white PNG "
                 "or scale it down",
             )
+        self._storage.check_room("world", len(image))  # 507 before the work of decoding
         display_name = _display_name(name)
         try:
             if yaml_text is not None:
@@ -177,7 +209,7 @@ class WorldCatalogue:
             )
         )
         with self._lock:
-            self._cache[world_id] = stored
+            _keep(self._cache, world_id, stored)
         return world_id
 
 

@@ -29,7 +29,12 @@ from backend.explore.policy import run_policy
 from backend.explore.registry import make_policy
 from backend.links.agent_channel import ChannelTiming
 from backend.links.base import LinkError
-from backend.links.ev3_link import AuthenticationError, EV3Link
+from backend.links.ev3_link import (
+    AgentUnreachableError,
+    AuthenticationError,
+    EV3Link,
+    IncompatibleAgentError,
+)
 from backend.sim.raycast import RayCaster
 from backend.sim.world import load_world
 from backend.slam.engine import SlamEngine
@@ -649,3 +654,132 @@ def test_stop_preempts_a_running_move_and_status_answers_during_a_scan(
         scanner.join(timeout=5.0)
     finally:
         link.close()
+
+
+# --- peers that are not well-behaved agents ----------------------------------------------------
+
+FAKE_WELCOME = {
+    "type": "welcome",
+    "version": 1,
+    "agent_id": "fake",
+    "last_seq": 0,
+    "robot": {
+        "wheel_diameter_m": 0.056,
+        "axle_track_m": 0.12,
+        "sensor": "ir",
+        "turret_angles_deg": [-90.0 + 5.0 * i for i in range(36)],
+    },
+}
+
+
+class FakePeer:
+    """A listener of this test on 127.0.0.1 that answers each hello with a script of its own."""
+
+    def __init__(
+        self, script: Callable[[socket.socket], None], welcome: dict[str, Any] = FAKE_WELCOME
+    ) -> None:
+        self.script = script
+        self.welcome = welcome
+        self.accept_times_s: list[float] = []
+        self._listener = socket.create_server(("127.0.0.1", 0))
+        self._listener.settimeout(0.1)
+        self.port = int(self._listener.getsockname()[1])
+        self._closed = False
+        threading.Thread(target=self._accept_loop, daemon=True).start()
+
+    def _accept_loop(self) -> None:
+        while not self._closed:
+            try:
+                conn, _ = self._listener.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.accept_times_s.append(time.monotonic())
+            threading.Thread(target=self._run, args=(conn,), daemon=True).start()
+
+    def _run(self, conn: socket.socket) -> None:
+        with contextlib.suppress(OSError), conn:
+            conn.settimeout(5.0)
+            conn.recv(65536)  # the hello
+            conn.sendall((json.dumps(self.welcome) + "\n").encode())
+            self.script(conn)
+
+    def close(self) -> None:
+        self._closed = True
+        self._listener.close()
+
+
+def attempts_within(window_s: float, timing: ChannelTiming) -> int:
+    """The most connections the backoff allows in ``window_s`` after a first one, when every
+    connection drops at once: 1 + how many of the growing delays fit in the window."""
+    count, elapsed_s, delay_s = 1, 0.0, timing.backoff_initial_s
+    while elapsed_s + delay_s <= window_s:
+        elapsed_s += delay_s
+        count += 1
+        delay_s = min(2.0 * delay_s, timing.backoff_max_s)
+    return count
+
+
+def test_a_peer_that_welcomes_and_hangs_up_is_called_ever_less_often() -> None:
+    """A connection that drops at once does not reset the backoff (it did: ten calls a second)."""
+    peer = FakePeer(lambda conn: None)  # welcome, then close
+    timing = ChannelTiming()  # backoff from 0.05 s, doubling up to 2 s
+    window_s = 3.0
+    link = EV3Link("127.0.0.1", peer.port, TOKEN, timing=timing)
+    try:
+        time.sleep(window_s)
+        first = peer.accept_times_s[0]
+        within = [t for t in peer.accept_times_s if t - first <= window_s]
+        # 6: at 0, .05, .15, .35, .75 and 1.55 s at the earliest (it was some 30)
+        assert 2 <= len(within) <= attempts_within(window_s, timing)
+    finally:
+        link.close()
+        peer.close()
+
+
+def test_a_line_of_8_mib_without_a_newline_drops_the_link_with_the_reason() -> None:
+    def flood(conn: socket.socket) -> None:
+        chunk = b"x" * 65536
+        for _ in range(8 * 16):
+            conn.sendall(chunk)
+        time.sleep(5)
+
+    peer = FakePeer(flood)
+    changes: list[tuple[bool, str | None]] = []
+    link = EV3Link(
+        "127.0.0.1",
+        peer.port,
+        TOKEN,
+        on_connection_change=lambda up, why: changes.append((up, why)),
+    )
+    try:
+        assert wait_for(lambda: bool(changes), timeout_s=10.0)
+        connected, reason = changes[0]
+        assert connected is False
+        assert reason is not None and "a line longer than 1 MiB" in reason
+        assert reason.endswith("the connection was dropped")
+    finally:
+        link.close()
+        peer.close()
+
+
+def test_a_welcome_without_the_robot_is_a_clean_link_error_and_not_retried() -> None:
+    welcome = {k: v for k, v in FAKE_WELCOME.items() if k != "robot"}
+    peer = FakePeer(lambda conn: time.sleep(5), welcome)
+    try:
+        with pytest.raises(IncompatibleAgentError, match="the EV3 agent's welcome lacks robot"):
+            EV3Link("127.0.0.1", peer.port, TOKEN, timing=ChannelTiming(connect_timeout_s=2.0))
+        assert len(peer.accept_times_s) == 1
+    finally:
+        peer.close()
+
+
+def test_no_agent_is_an_unreachable_error_that_takes_the_whole_timeout() -> None:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = int(sock.getsockname()[1])  # bound, not listening: refused at once
+        t0 = time.monotonic()
+        with pytest.raises(AgentUnreachableError, match=f"127.0.0.1:{port}: connect failed"):
+            EV3Link("127.0.0.1", port, TOKEN, timing=ChannelTiming(connect_timeout_s=1.0))
+        assert time.monotonic() - t0 >= 0.95  # not at once: refused looks like silent
