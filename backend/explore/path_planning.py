@@ -27,6 +27,8 @@ from backend.explore.grid_view import OCCUPIED, UNKNOWN, CellGrid
 # Half of the 8-neighbourhood: each undirected edge once (right, down, down-right, down-left).
 _EDGE_OFFSETS = ((0, 1), (1, 0), (1, 1), (1, -1))
 _SIMPLIFY_SAMPLES_PER_CELL = 4
+# How far beyond the inflated wall a cell still costs more (paths keep to the middle).
+DEFAULT_WALL_COST_RANGE_M = 0.15
 
 
 @dataclass(frozen=True)
@@ -62,7 +64,7 @@ class GridPlanner:
         robot_radius_m: float,
         margin_m: float = 0.01,
         wall_cost: float = 3.0,
-        wall_cost_range_m: float = 0.15,
+        wall_cost_range_m: float = DEFAULT_WALL_COST_RANGE_M,
         unknown_cost: float | None = None,
         shortcut_margin_m: float = 0.0,
     ) -> None:

@@ -16,7 +16,6 @@ cell.
 
 from __future__ import annotations
 
-import inspect
 import math
 from dataclasses import dataclass
 
@@ -34,13 +33,9 @@ from backend.explore.grid_view import (
     fine_walls,
     map_classes,
 )
-from backend.explore.path_planning import GridPlanner
+from backend.explore.path_planning import DEFAULT_WALL_COST_RANGE_M
 from backend.slam.grid_map import OccupancyGrid
 
-# The planner's default: how far beyond the inflation its cost still falls with the distance.
-_WALL_COST_RANGE_M = float(
-    inspect.signature(GridPlanner.__init__).parameters["wall_cost_range_m"].default
-)
 # Beyond the farthest distance the planner compares with: its cost term, 1 - (d - inflation)
 # / range, must reach 0 exactly (not 1e-17) at the cap, or the costs would differ by a hair.
 _REACH_SLACK_M = 0.01
@@ -51,7 +46,7 @@ Box = tuple[int, int, int, int]  # rows [r0, r1), cols [c0, c1), in blocks unles
 def planner_reach_m(
     inflation_m: float,
     shortcut_margin_m: float = 0.0,
-    wall_cost_range_m: float = _WALL_COST_RANGE_M,
+    wall_cost_range_m: float = DEFAULT_WALL_COST_RANGE_M,
 ) -> float:
     """A wall-distance cap beyond which a GridPlanner with these settings decides the same:
     its cells are traversable from ``inflation_m`` on, cost more up to ``wall_cost_range_m``
