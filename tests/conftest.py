@@ -29,3 +29,13 @@ def intel_log() -> Path:
 def breezy_exp1() -> Path:
     """BreezySLAM's exp1.dat rover log, read in place."""
     return _dataset_or_skip(BREEZY_EXP1)
+
+
+@pytest.fixture(autouse=True)
+def _small_disk_reserve(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every data directory keeps a reserve file of real blocks for a full disk
+    (backend.service.disk_space); hundreds of test data directories need not hold 8 MB
+    each. The disk-full tests set the real size back."""
+    from backend.service import disk_space
+
+    monkeypatch.setattr(disk_space, "RESERVE_BYTES", 64 * 1024)

@@ -16,6 +16,9 @@ class ServiceSettings:
 
     max_running_sessions: int = 8  # beyond this, starting one more answers 429
     max_live_sessions: int = 32  # ended sessions beyond this are dropped from memory (kept on disk)
+    # Sessions not ended (created, running, paused, disconnected) hold a log file, a robot or
+    # a simulator each: creating one more answers 429.
+    max_open_sessions: int = 64
     max_particles: int = 2000  # a session asking for more answers 422
     max_steps: int = 100_000  # a session's step limit may not exceed this (422)
     snapshot_interval_s: float = 5.0  # map exports written at least this often while running
@@ -32,6 +35,7 @@ class ServiceSettings:
         if (
             self.max_running_sessions < 1
             or self.max_live_sessions < 1
+            or self.max_open_sessions < 1
             or self.max_particles < 1
             or self.max_steps < 1
         ):

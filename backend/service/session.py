@@ -13,6 +13,10 @@ Snapshots are read between steps and saved in the background (``snapshot_jobs``)
 pause, step and stop answer without waiting for the map files, which land a moment
 later (``snapshot_at`` moves when they are all in place); whatever changes the run
 next (a resumed loop, a step, a reset) waits until the snapshot before it has read it.
+
+A session restored after a restart (``restored``) comes back paused and rebuilds its run
+from its log in a worker (:meth:`rebuild_blocking`, ``session_restore``); its steps and
+resets wait until that is done.
 """
 
 from __future__ import annotations
@@ -33,9 +37,11 @@ from backend.explore.go_to import GoTo, GoToSettings
 from backend.explore.teleop import TeleopPolicy, command_for_key
 from backend.links.base import LinkError
 from backend.service import snapshots
+from backend.service.disk_space import DiskFullError
 from backend.service.errors import ControlError
 from backend.service.frames import nan_to_none
 from backend.service.live_view import LiveView
+from backend.service.session_restore import ResumedRun, ended_note, rebuilding_note, rebuilt_note
 from backend.service.session_run import SessionConfig, SessionRun, Source, SourceFactory
 from backend.service.session_state import FinishReason, SessionState
 from backend.service.snapshot_jobs import Capture, SnapshotJobs
@@ -66,7 +72,10 @@ class Session:
         snapshot_interval_s: float = 5.0,
         created: float | None = None,
         executor: Executor | None = None,
+        restored: SessionRecord | None = None,
     ) -> None:
+        """``restored``: the stored record of a session that was active when the server
+        stopped; it comes back paused, and :meth:`rebuild_blocking` rebuilds it from its log."""
         self.id = session_id
         self.config = config
         self._open_source = open_source
@@ -91,7 +100,20 @@ class Session:
         # Done once the last final snapshot begun (pause, step, stop) has read the run.
         self._final_read: asyncio.Future[None] | None = None
         self._periodic_failure: BaseException | None = None  # a periodic save that failed
-        self._run = self._open_run(None)
+        # Set once the run may step: at once, or when a restored one is rebuilt and saved.
+        self._rebuilt = threading.Event()
+        self._restored_from = restored.state if restored is not None else None
+        self._restore_note: str | None = None  # shown in ``error`` until the user carries on
+        self._reopen_log = False  # paused on a full disk: rebuild from the log before stepping
+        if restored is None:
+            self._run = self._open_run(None)
+            self._rebuilt.set()
+        else:
+            self.state = SessionState.PAUSED
+            self.error = self._restore_note = rebuilding_note(restored.state)
+            self.snapshot_at = restored.snapshot_at
+            log_path = storage.session_log_path(session_id)
+            self._run = ResumedRun(session_id, config, open_source(), log_path)
 
     def _open_run(self, view: LiveView | None) -> SessionRun:
         """A fresh source, engine and log (at creation and on reset)."""
@@ -134,13 +156,40 @@ class Session:
         A step that ends the run saves the final snapshot, then sets the state
         (finished / disconnected / failed).
         """
+        self._rebuilt.wait()
         with self._lock:
             if not self.state.active:
                 return 0.0
             outcome = self._run.step(self.state)
+            if outcome.disk_full:
+                # Give the reserve back so that the final snapshot, and deletes, find room;
+                # the run carries on from its log once there is room again.
+                self._storage.reserve.release()
+                self._reopen_log = True
             if outcome.ended is not None:
                 self._finish(outcome.ended, outcome.error)
             return outcome.robot_dt_s
+
+    async def _reopen_after_disk_full(self) -> None:
+        """Before a run that paused on a full disk steps again: room first, then the run
+        rebuilt from its log (which ends with the last step taken: a write the disk cut short
+        is cut off, or completed, and then replayed like any other)."""
+        if not self._reopen_log:
+            return
+        if not self._storage.reserve.restore():
+            raise DiskFullError("the session cannot carry on yet")
+        self._reopen_log = False
+        await self._in_worker(self._reopen_from_log)
+
+    def _reopen_from_log(self) -> None:
+        with self._lock:
+            with contextlib.suppress(OSError, LinkError):  # the log's last flush may fail
+                self._run.close()
+            log_path = self._storage.session_log_path(self.id)
+            self._run = ResumedRun(self.id, self.config, self._open_source(), log_path, self.view)
+            self._restored_from = SessionState.PAUSED
+            self._rebuilt.clear()
+        self.rebuild_blocking()
 
     def _finish(self, state: SessionState, error: str | None) -> None:
         """End the run, but only after its final snapshot is saved: whoever sees the
@@ -168,11 +217,57 @@ class Session:
             clear_error=error is None,
         )
 
+    def rebuild_blocking(self) -> None:
+        """Rebuild a restored session from its log (``session_restore``), then save the rebuilt
+        map as a pause does: it is what a replay of the log gives. Steps wait for this; closing
+        the session stops it. A log or source that cannot carry on fails the session, saying
+        why; a run that had reached its step limit (the server stopped as it ended) finishes."""
+        run = self._run
+        try:
+            with self._lock:
+                if self._rebuilt.is_set() or not isinstance(run, ResumedRun):
+                    return
+                was = self._restored_from or SessionState.PAUSED
+                try:
+                    if self.closed or not run.rebuild(lambda: self.closed):
+                        return
+                except Exception as error:
+                    log.exception("session %s could not be rebuilt from its log", self.id)
+                    why = f"it could not be rebuilt from its log ({error})"
+                    self._end(SessionState.FAILED, ended_note(was, why, self.snapshot_at))
+                    return
+                if self._restore_note is not None and self.error == self._restore_note:
+                    self.error = self._restore_note = rebuilt_note(was, self.steps)
+                    self._storage.update_session(self.id, error=self.error)
+            if self.steps >= self.config.max_steps:
+                run.finish(FinishReason.STEP_LIMIT)
+                self._finish(SessionState.FINISHED, None)
+            else:
+                self.write_snapshot()
+        except Exception:  # a worker's error would go unseen: say it in the server's log
+            log.exception("session %s: its rebuilt map could not be saved", self.id)
+        finally:
+            self._rebuilt.set()
+            self.view.set_status(self.state, self.stats())
+            self._notify()
+
+    def wait_rebuilt(self, timeout_s: float | None = None) -> bool:
+        """Wait until the run may step (a restored one: rebuilt from its log and saved)."""
+        return self._rebuilt.wait(timeout_s)
+
+    def _clear_restore_note(self) -> None:
+        """The user carries a restored session on: the note that it was restored is done."""
+        note, self._restore_note = self._restore_note, None
+        if note is not None and self.error == note:
+            self.error = None
+            self._storage.update_session(self.id, clear_error=True)
+
     def reset_blocking(self) -> None:
         """Start over with the same settings: new engine, robot back at the start, new log."""
+        self._rebuilt.wait()
         with self._lock:
             self.state = SessionState.CREATED
-            self.error = None
+            self.error = self._restore_note = None
             view = self.view
             try:  # an EV3 agent takes one controller at a time: let go first
                 self._run.close()
@@ -384,6 +479,7 @@ class Session:
             self._notify()
 
     def _goal_problem(self, goal: GoTo) -> str | None:
+        self._rebuilt.wait()  # a restored run's map, once rebuilt
         with self._lock:  # the engine's map, between two steps
             return self._run.goal_problem(goal)
 
@@ -489,8 +585,10 @@ class Session:
             raise ControlError(
                 409, f"the session is {self.state}; reset it to run again, or create a new one"
             )
+        await self._reopen_after_disk_full()
         self.state = SessionState.RUNNING
         self.updated = time.time()
+        self._clear_restore_note()
         self.view.set_status(self.state, self.stats())
         self._storage.update_session(self.id, state=SessionState.RUNNING)
         self._wake = asyncio.Event()
@@ -528,7 +626,9 @@ class Session:
             raise ControlError(409, "the session is running; pause it before stepping")
         if not self.state.can_start:
             raise ControlError(409, f"the session is {self.state}; reset it to step again")
+        await self._reopen_after_disk_full()
         self.state = SessionState.PAUSED
+        self._clear_restore_note()
         await self._after_final_read()
         await self._in_worker(self.step_blocking)
         self._record_state()

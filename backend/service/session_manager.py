@@ -2,8 +2,9 @@
 
 Live sessions are in memory. Every session is also a row in storage, so after
 a crash (or a restart) the catalogue is rebuilt from there: sessions that were
-still active are listed as failed with a message that the server stopped, and
-their last snapshot still downloads.
+running or paused carry on, paused and rebuilt from their logs (``session_restore``);
+those that cannot (EV3 sessions, whose token is never stored) are listed as failed
+with a message that the server stopped, and their last snapshot still downloads.
 """
 
 from __future__ import annotations
@@ -26,9 +27,11 @@ from backend.links.sim_link import open_sim_link
 from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
 from backend.service.config import ServiceSettings
+from backend.service.disk_space import DiskFullError, is_disk_full
 from backend.service.errors import ControlError, ServiceError
 from backend.service.robot_targets import RobotTarget, RobotTargets
 from backend.service.session import Session
+from backend.service.session_restore import ended_note
 from backend.service.session_run import SessionConfig, Source, SourceFactory
 from backend.service.session_state import SessionState
 from backend.service.storage import LogRecord, SessionRecord, Storage, is_valid_id, new_id
@@ -59,31 +62,62 @@ class SessionManager:
         self._restore()
 
     def _restore(self) -> None:
-        """Sessions that were active when the server went down cannot continue: say so."""
+        """Sessions that were active when the server went down carry on: running, paused and
+        disconnected ones come back paused and are rebuilt from their logs one at a time in a
+        worker, so that the server answers at once (their steps wait for it); created ones
+        come back created. EV3 sessions, and any whose world or replayed log is gone, end:
+        failed, saying why (their files stay)."""
+        # One at a time: a restart with many sessions must not take every session worker.
+        self._rebuilds = ThreadPoolExecutor(max_workers=1, thread_name_prefix="restore")
         for record in self.storage.list_sessions():
-            if record.state.active:
-                saved = (
-                    time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(record.snapshot_at))
-                    if record.snapshot_at
-                    else None
-                )
-                note = (
-                    f"its last snapshot ({saved}) can be downloaded"
-                    if saved
-                    else "no map was saved"
-                )
-                self.storage.update_session(
-                    record.id,
-                    state=SessionState.FAILED,
-                    error=f"the server stopped while this session was {record.state}; {note}. "
-                    "Create a new session to continue.",
-                )
+            if not record.state.active:
+                continue
+            config = SessionConfig.from_json(record.settings)
+            if config.source == "ev3":
+                why = "an EV3 session cannot reconnect by itself (its token is never stored)"
+            else:
+                try:
+                    self._live[record.id] = self._reopen(record, config)
+                    continue
+                except Exception as error:  # a stored session must not keep the server down
+                    log.warning("session %s cannot carry on", record.id, exc_info=True)
+                    why = f"it cannot carry on: {_restore_problem(error, config)}"
+            self.storage.update_session(
+                record.id,
+                state=SessionState.FAILED,
+                error=ended_note(record.state, why, record.snapshot_at),
+            )
+
+    def _reopen(self, record: SessionRecord, config: SessionConfig) -> Session:
+        """A stored active session live again, its source opened anew (see ``_restore``)."""
+        if config.world_id is not None:
+            opener = self._sim_opener(config)
+        elif config.log_id is not None:
+            opener = self._replay_opener(config.log_id)
+        else:
+            raise ValueError("the session has neither a world nor a log")
+        carries_on = record.state is not SessionState.CREATED
+        session = Session(
+            record.id,
+            config,
+            opener,
+            self.storage,
+            snapshot_interval_s=self.settings.snapshot_interval_s,
+            created=record.created,
+            executor=self._workers,
+            restored=record if carries_on else None,
+        )
+        if carries_on:
+            self.storage.update_session(record.id, state=session.state, error=session.error)
+            self._rebuilds.submit(session.rebuild_blocking)
+        return session
 
     # ----------------------------------------------------------------- create
 
     def create(self, config: SessionConfig, *, ev3_token: str | None = None) -> Session:
         """Check the request against the limits and open its source; ServiceError if refused."""
         self._check_bounds(config)
+        self._check_open_sessions()
         self.storage.check_room("session")
         session_id = new_id()
         holder: list[Session] = []
@@ -267,7 +301,13 @@ class SessionManager:
         self.storage.check_room("log", len(data))
         log_id = new_id()
         path = self.storage.log_path(log_id)
-        path.write_bytes(data)
+        try:
+            path.write_bytes(data)
+        except OSError as error:
+            path.unlink(missing_ok=True)
+            if is_disk_full(error):
+                raise DiskFullError("the log could not be stored") from None
+            raise
         try:
             # Every line is read now, so that a broken line is refused with its number at the
             # upload instead of failing the replay halfway through.
@@ -283,7 +323,11 @@ class SessionManager:
         if steps == 0:
             path.unlink(missing_ok=True)
             raise ServiceError(422, "the log has a header but no steps")
-        self.storage.add_log(LogRecord(log_id, name[:64], len(data), time.time()))
+        try:
+            self.storage.add_log(LogRecord(log_id, name[:64], len(data), time.time()))
+        except DiskFullError:
+            path.unlink(missing_ok=True)
+            raise
         return log_id
 
     # ----------------------------------------------------------------- query
@@ -309,6 +353,16 @@ class SessionManager:
             session = self._live.get(record.id)
             out.append((session.record(), session) if session is not None else (record, None))
         return out
+
+    def _check_open_sessions(self) -> None:
+        """ServiceError 429 when as many sessions are open (not ended) as the settings allow."""
+        limit = self.settings.max_open_sessions
+        if sum(1 for s in self._live.values() if s.state.active) >= limit:
+            raise ServiceError(
+                429,
+                f"{limit} sessions are open (created, running, paused or disconnected), the "
+                "limit; stop or delete one first",
+            )
 
     def check_room_to_start(self) -> None:
         """ServiceError 429 when as many sessions run as the settings allow."""
@@ -410,6 +464,7 @@ class SessionManager:
             await asyncio.to_thread(session.close)
         self.storage.delete_session(session_id)
         shutil.rmtree(self.storage.session_dir(session_id), ignore_errors=True)
+        self.storage.reserve.restore()
 
     async def shutdown(self) -> None:
         """Pause every running session (each writes its final snapshot) and close them all.
@@ -432,6 +487,15 @@ class SessionManager:
         await asyncio.gather(*(stop(session) for session in list(self._live.values())))
         self._workers.shutdown(wait=True)
         self.storage.close()
+
+
+def _restore_problem(error: Exception, config: SessionConfig) -> str:
+    """Why a stored session could not be opened again, in words."""
+    if isinstance(error, KeyError):  # WorldCatalogue.load
+        return f"its world {config.world_id!r} is gone"
+    if isinstance(error, ServiceError):
+        return error.detail
+    return str(error) or type(error).__name__
 
 
 def _speed(value: object) -> float:

@@ -21,7 +21,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from backend.explore.actions import Action
 from backend.explore.go_to import GoalStatus, GoTo
@@ -30,6 +30,7 @@ from backend.explore.slam_view import SlamView
 from backend.links.base import LinkError, RobotLink
 from backend.logs.base import START_KEY, LogFormatError, LogHeader
 from backend.logs.jsonl import LogWriter
+from backend.service.disk_space import is_disk_full
 from backend.service.live_view import LiveView
 from backend.service.session_state import FinishReason, SessionState
 from backend.sim.coverage import ReachableFloor, coverage, reachable_floor
@@ -101,6 +102,12 @@ class Source:
 SourceFactory = Callable[[], Source]
 
 
+DISK_FULL_PAUSE = (
+    "the disk under the data directory is full, so the session paused (its log and map are "
+    "kept whole); free space or delete other sessions, then Start carries on"
+)
+
+
 @dataclass(frozen=True)
 class StepOutcome:
     """What a step did: the robot time it stands for, and the state the run ended in, if it did."""
@@ -109,6 +116,7 @@ class StepOutcome:
     ended: SessionState | None = None  # finished, disconnected or failed
     error: str | None = None  # what went wrong, for the user (disconnected, failed)
     reason: FinishReason | None = None  # why it finished
+    disk_full: bool = False  # paused: the log could not be written (the step is not taken)
 
 
 class SessionRun:
@@ -164,13 +172,18 @@ class SessionRun:
         self.last_actions: list[Action] | None = None  # None: no step yet, or the policy is done
         self.finish_reason: FinishReason | None = None  # set when the run finishes
         self._step_ends: deque[float] = deque(maxlen=RATE_WINDOW_STEPS)
-        log_path.parent.mkdir(parents=True, exist_ok=True)
-        self._log_stream = log_path.open("w", encoding="utf-8")
         meta = {**source.meta, "session": session_id, "seed": config.seed}
         if start is not None:  # a replay of this session's log maps in the same frame
             meta[START_KEY] = list(start)
         header = LogHeader(sensor=sensor, robot=source.link.robot, meta=meta)
-        self._log = LogWriter(self._log_stream, header)
+        self._log_stream, self._log = self._open_log(log_path, header)
+
+    def _open_log(self, log_path: Path, header: LogHeader) -> tuple[IO[str], LogWriter]:
+        """A new log for this run; a run rebuilt after a restart appends to its own instead
+        (``session_restore``), so that the log stays one replayable run."""
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        stream = log_path.open("w", encoding="utf-8")
+        return stream, LogWriter(stream, header)
 
     def step(self, state: SessionState) -> StepOutcome:
         """One scan, engine update and policy decision; ``state`` is shown with the new figures.
@@ -194,6 +207,13 @@ class SessionRun:
             )
         try:
             self._log.write(observation)
+        except OSError as error:
+            if not is_disk_full(error):
+                return self._failed(error)
+            # The engine has not seen this scan: the run pauses where the log ends.
+            log.warning("session %s paused: the disk is full", self.session_id)
+            return StepOutcome(ended=SessionState.PAUSED, error=DISK_FULL_PAUSE, disk_full=True)
+        try:
             estimate = self.engine.update(observation)
         except Exception as error:  # a bug must not take the server down with it
             return self._failed(error)

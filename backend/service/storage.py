@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from backend.service.disk_space import RESERVE_FILE, DiskFullError, DiskReserve, is_disk_full
 from backend.service.errors import ServiceError
 from backend.service.session_state import FinishReason, SessionState
 
@@ -128,6 +129,23 @@ class Storage:
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._migrate()
+        self.reserve = DiskReserve(data_dir)  # room for deletes when the disk is full
+
+    def _write(self, sql: str, parameters: tuple[Any, ...] = ()) -> sqlite3.Cursor:
+        """A statement that writes; a full disk releases the reserve and tries once more,
+        then says so (507)."""
+        try:
+            return self._db.execute(sql, parameters)
+        except sqlite3.OperationalError as error:
+            if not is_disk_full(error):
+                raise
+            self.reserve.release()
+        try:
+            return self._db.execute(sql, parameters)
+        except sqlite3.OperationalError as error:
+            if is_disk_full(error):
+                raise DiskFullError("the server could not record the change") from None
+            raise
 
     def close(self) -> None:
         with self._lock:
@@ -174,7 +192,7 @@ class Storage:
 
     def add_world(self, record: WorldRecord) -> None:
         with self._lock:
-            self._db.execute(
+            self._write(
                 "INSERT INTO worlds VALUES (?, ?, ?, ?, ?, ?)",
                 (
                     record.id,
@@ -200,7 +218,7 @@ class Storage:
 
     def add_log(self, record: LogRecord) -> None:
         with self._lock:
-            self._db.execute(
+            self._write(
                 "INSERT INTO logs VALUES (?, ?, ?, ?)",
                 (record.id, record.name, record.size_bytes, record.created),
             )
@@ -230,7 +248,7 @@ class Storage:
             "finish_reason": record.finish_reason,
         }
         with self._lock:
-            self._db.execute(
+            self._write(
                 f"INSERT INTO sessions ({', '.join(row)}) VALUES ({', '.join('?' * len(row))})",
                 tuple(row.values()),
             )
@@ -265,7 +283,7 @@ class Storage:
             fields["snapshot_at"] = snapshot_at
         assignments = ", ".join(f"{name} = ?" for name in fields)
         with self._lock:
-            self._db.execute(
+            self._write(
                 f"UPDATE sessions SET {assignments} WHERE id = ?", (*fields.values(), session_id)
             )
 
@@ -281,21 +299,23 @@ class Storage:
 
     def delete_session(self, session_id: str) -> None:
         with self._lock:
-            self._db.execute("DELETE FROM sessions WHERE id = ?", (session_id,))
+            self._write("DELETE FROM sessions WHERE id = ?", (session_id,))
 
     # ----------------------------------------------------------- deleting, quota
 
     def delete_world(self, world_id: str) -> None:
         """The record first (the world is gone for every reader), then its files."""
         with self._lock:
-            self._db.execute("DELETE FROM worlds WHERE id = ?", (world_id,))
+            self._write("DELETE FROM worlds WHERE id = ?", (world_id,))
         self.world_image_path(world_id).unlink(missing_ok=True)
         self.world_yaml_path(world_id).unlink(missing_ok=True)
+        self.reserve.restore()
 
     def delete_log(self, log_id: str) -> None:
         with self._lock:
-            self._db.execute("DELETE FROM logs WHERE id = ?", (log_id,))
+            self._write("DELETE FROM logs WHERE id = ?", (log_id,))
         self.log_path(log_id).unlink(missing_ok=True)
+        self.reserve.restore()
 
     def count(self, kind: StoredKind) -> int:
         table = {"world": "worlds", "log": "logs", "session": "sessions"}[kind]
@@ -304,10 +324,18 @@ class Storage:
 
     def used_bytes(self) -> int:
         """Bytes of every file in the data directory (the database among them)."""
-        return sum(p.stat().st_size for p in self.data_dir.rglob("*") if p.is_file())
+        return sum(
+            p.stat().st_size
+            for p in self.data_dir.rglob("*")
+            if p.is_file() and p.name != RESERVE_FILE
+        )
 
     def check_room(self, kind: StoredKind, incoming_bytes: int = 0) -> None:
-        """QuotaError unless one more world, log or session (of ``incoming_bytes``) fits."""
+        """QuotaError unless one more world, log or session (of ``incoming_bytes``) fits;
+        DiskFullError while the disk is full (the reserve is given back, or cannot be made):
+        new things must not eat the room kept for deleting old ones."""
+        if not self.reserve.restore():
+            raise DiskFullError(f"no new {kind} can be stored")
         limit = self.quota.max_count(kind)
         if self.count(kind) >= limit:
             raise QuotaError(

@@ -21,6 +21,7 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from backend.files import write_atomic
+from backend.service.disk_space import DiskFullError, is_disk_full
 from backend.service.errors import ServiceError
 from backend.service.storage import Storage, WorldRecord, new_id
 from backend.sim.world import (
@@ -194,20 +195,29 @@ class WorldCatalogue:
         except WorldError as error:
             raise UploadError(_status_for(image), str(error)) from error
         world_id = new_id()
-        write_atomic(self._storage.world_image_path(world_id), world_to_png(world))
+        image_path = self._storage.world_image_path(world_id)
         yaml_path = self._storage.world_yaml_path(world_id)
-        write_atomic(yaml_path, world_to_yaml(world, f"{world_id}.png").encode())
-        stored = load_world(yaml_path)  # what every later load will see
-        self._storage.add_world(
-            WorldRecord(
-                id=world_id,
-                name=display_name,
-                source="uploaded",
-                resolution_m=stored.resolution_m,
-                start=(stored.start.x, stored.start.y, stored.start.theta),
-                created=time.time(),
+        try:
+            write_atomic(image_path, world_to_png(world))
+            write_atomic(yaml_path, world_to_yaml(world, f"{world_id}.png").encode())
+            del world  # its walls go before the stored copy is read
+            stored = load_world(yaml_path)  # what every later load will see
+            self._storage.add_world(
+                WorldRecord(
+                    id=world_id,
+                    name=display_name,
+                    source="uploaded",
+                    resolution_m=stored.resolution_m,
+                    start=(stored.start.x, stored.start.y, stored.start.theta),
+                    created=time.time(),
+                )
             )
-        )
+        except (OSError, DiskFullError) as error:
+            image_path.unlink(missing_ok=True)
+            yaml_path.unlink(missing_ok=True)
+            if isinstance(error, DiskFullError) or is_disk_full(error):
+                raise DiskFullError("the world could not be stored") from None
+            raise
         with self._lock:
             _keep(self._cache, world_id, stored)
         return world_id

@@ -46,6 +46,7 @@ DEFAULT_OCCUPIED_THRESH = 0.65
 DEFAULT_FREE_THRESH = 0.196
 DEFAULT_ROBOT_RADIUS_M = 0.07
 AUTO_START_MARGIN_M = 0.02
+AUTO_START_MAX_SIDE_PX = 1024  # larger images are searched for a start on blocks of pixels
 """Clearance the automatic start pose keeps beyond the robot's radius."""
 
 _AXIS_HEADINGS = (0.0, math.pi / 2, math.pi, -math.pi / 2)
@@ -272,7 +273,7 @@ def world_to_yaml(world: World, image_name: str) -> str:
 
 def world_to_png(world: World) -> bytes:
     """Return the walls as a black-on-white 8-bit PNG (black = wall), the bundled worlds' format."""
-    pixels = np.where(world.occupied, 0, 255).astype(np.uint8)
+    pixels = np.where(world.occupied, np.uint8(0), np.uint8(255))  # bytes, never int64
     buffer = io.BytesIO()
     Image.fromarray(pixels, mode="L").save(buffer, format="PNG", optimize=True)
     return buffer.getvalue()
@@ -282,7 +283,7 @@ def world_to_png(world: World) -> bytes:
 
 
 def _decode(data: bytes) -> tuple[np.ndarray, np.ndarray | None]:
-    """Return the image as grey levels 0..255 (float) and alpha 0..1 (or None), with size checks."""
+    """Return the image as grey levels and alpha (or None), uint8 0..255, with size checks."""
     if len(data) == 0:
         raise WorldError("the file is empty (0 bytes) — upload a PNG, PGM or JPG image")
     if len(data) > MAX_IMAGE_BYTES:
@@ -307,7 +308,10 @@ def _decode(data: bytes) -> tuple[np.ndarray, np.ndarray | None]:
                 )
             image.load()
             # Phone photos of a drawn maze: honour the camera's rotation.
-            return _grey_and_alpha(ImageOps.exif_transpose(image))
+            upright = ImageOps.exif_transpose(image)
+            if upright is not image:
+                image.close()  # its pixels go now, not when the function returns
+            return _grey_and_alpha(upright)
     except Image.DecompressionBombError as exc:
         raise WorldError(f"image is too large to decode safely; {limit} — scale it down") from exc
     except UnidentifiedImageError as exc:
@@ -338,7 +342,12 @@ def _grey_and_alpha(image: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
     if image.has_transparency_data:
         la = np.asarray(image.convert("RGBA").convert("LA"))
         return la[..., 0], la[..., 1]
-    return np.asarray(image.convert("L")), None
+    grey_image = image if image.mode == "L" else image.convert("L")
+    if grey_image is not image:
+        image.close()  # one plane of pixels at a time: the original goes before the copy
+    grey = np.array(grey_image)
+    grey_image.close()
+    return grey, None
 
 
 def _walls(
@@ -496,6 +505,29 @@ def _check_thresholds(occupied_thresh: float, free_thresh: float) -> None:
 
 
 def _auto_start(world: World, robot_radius_m: float) -> Pose:
+    """Where the robot starts when the user did not say: see :func:`_roomiest_pose`.
+
+    On an image with more than ``AUTO_START_MAX_SIDE_PX`` pixels a side the search runs on
+    blocks of pixels, a block being wall if any of its pixels is: the distance transform
+    of a 4096 x 4096 image would hold about 270 MB, sixteen times its walls. A block's
+    clearance never exceeds its pixels', so the robot still fits where it is put."""
+    factor = max(1, math.ceil(max(world.rows, world.cols) / AUTO_START_MAX_SIDE_PX))
+    if factor == 1:
+        return _roomiest_pose(world, robot_radius_m)
+    rows, cols = -(-world.rows // factor), -(-world.cols // factor)
+    # Pad the top rows and the right columns with wall: the lower-left corner (the origin)
+    # stays where it is, and the outside of the image is wall anyway.
+    padded = np.pad(
+        world.occupied,
+        ((rows * factor - world.rows, 0), (0, cols * factor - world.cols)),
+        constant_values=True,
+    )
+    blocks = padded.reshape(rows, factor, cols, factor).any(axis=(1, 3))
+    coarse = World(blocks, world.resolution_m * factor, world.origin, world.start, world.name)
+    return _roomiest_pose(coarse, robot_radius_m)
+
+
+def _roomiest_pose(world: World, robot_radius_m: float) -> Pose:
     """The free cell with the most clearance in the largest free region the robot fits in.
 
     Free regions are 4-connected; the outside of the image counts as wall. Among

@@ -15,6 +15,7 @@ from PIL import Image
 from backend.service import worlds as worlds_module
 from backend.service.app import create_app
 from backend.service.config import ServiceSettings
+from backend.service.disk_space import RESERVE_FILE
 from backend.service.storage import StorageQuota
 
 SERVER = "http://127.0.0.1"
@@ -92,7 +93,8 @@ def test_the_data_directory_has_a_byte_quota(tmp_path: Path) -> None:
     with client_with(tmp_path, StorageQuota(max_data_bytes=200 * 1024)) as c:
         statuses = [upload(c).status_code for _ in range(40)]  # type: ignore[attr-defined]
         assert 201 in statuses and statuses[-1] == 507
-        used = sum(p.stat().st_size for p in (tmp_path / "data").rglob("*") if p.is_file())
+        files = [p for p in (tmp_path / "data").rglob("*") if p.is_file()]
+        used = sum(p.stat().st_size for p in files if p.name != RESERVE_FILE)  # room kept apart
         # Over by at most the last world's files and its database pages.
         assert used <= 200 * 1024 + 8 * 1024
 
@@ -123,3 +125,17 @@ def test_serve_takes_the_quota_from_its_flags(
 
     assert cli(["serve", "--data-dir", str(tmp_path), "--max-stored-worlds", "0"]) == 2
     assert "at least 1" in capsys.readouterr().out
+
+
+def test_open_sessions_are_bounded_and_ended_ones_make_room(tmp_path: Path) -> None:
+    """Each open session holds a log file and a simulator: 300 of them once ran the server
+    out of file descriptors."""
+    settings = ServiceSettings(max_open_sessions=3)
+    app = create_app(tmp_path / "data", tmp_path / "none", settings)
+    body = {"world_id": "arena", "particles": 5, "max_steps": 3}
+    with TestClient(app, base_url=SERVER) as c:
+        ids = [c.post("/api/sessions", json=body).json()["id"] for _ in range(3)]
+        refused = c.post("/api/sessions", json=body)
+        assert refused.status_code == 429 and "3 sessions are open" in refused.json()["detail"]
+        c.post(f"/api/sessions/{ids[0]}/control", json={"action": "stop"})
+        assert c.post("/api/sessions", json=body).status_code == 201

@@ -262,7 +262,7 @@ def test_a_log_broken_after_its_first_steps_is_refused_at_the_upload(client: Tes
     assert len(list((client.app.state.data_dir / "logs").glob("*"))) == logs_before  # type: ignore[attr-defined]
 
 
-def test_restart_lists_sessions_and_marks_active_ones_failed(tmp_path: Path) -> None:
+def test_restart_lists_sessions_and_brings_a_created_one_back_created(tmp_path: Path) -> None:
     data = tmp_path / "data"
     with TestClient(create_app(data, settings=SETTINGS), base_url=LOOPBACK_URL) as c:
         done = create(c, max_steps=4)
@@ -273,7 +273,7 @@ def test_restart_lists_sessions_and_marks_active_ones_failed(tmp_path: Path) -> 
     with TestClient(create_app(data, settings=SETTINGS), base_url=LOOPBACK_URL) as c:
         listed = {s["id"]: s for s in c.get("/api/sessions").json()}
         assert listed[done]["state"] == "finished" and listed[done]["live"] is False
-        assert listed[idle]["state"] == "failed" and "server stopped" in listed[idle]["error"]
+        assert listed[idle]["state"] == "created" and listed[idle]["live"] is True
         assert c.get(f"/api/sessions/{done}/map.pgm").content == pgm
         assert control(c, done, "start").status_code == 409
         assert c.delete(f"/api/sessions/{done}").status_code == 204

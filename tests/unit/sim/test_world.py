@@ -619,3 +619,16 @@ def test_world_saved_as_png_and_yaml_loads_back(tmp_path: Path) -> None:
     assert loaded.origin == original.origin
     assert loaded.start == pytest.approx(original.start, abs=1e-6)
     assert loaded.name == "upload"
+
+
+def test_a_large_image_gets_its_start_from_blocks_of_pixels_where_the_robot_fits() -> None:
+    """Above AUTO_START_MAX_SIDE_PX the start is searched on blocks (memory); the robot must
+    still fit there, and the start must be the middle of the one wide room."""
+    pixels = np.zeros((600, 2500), dtype=np.uint8)  # all wall but one room
+    pixels[100:500, 200:2300] = 255
+    buffer = io.BytesIO()
+    Image.fromarray(pixels).save(buffer, "PNG")
+    world = world_from_image(buffer.getvalue(), resolution_m=0.01)
+    assert 2.0 <= world.start.x <= 23.0 and 1.0 <= world.start.y <= 5.0
+    assert world.clearance_m(world.start.x, world.start.y, search_m=2.0) >= 1.9  # mid-room
+    assert abs(world.start.x - 12.5) < 0.5 and abs(world.start.y - 3.0) < 0.1
