@@ -522,7 +522,7 @@ def _auto_start(world: World, robot_radius_m: float) -> Pose:
         ((rows * factor - world.rows, 0), (0, cols * factor - world.cols)),
         constant_values=True,
     )
-    blocks = padded.reshape(rows, factor, cols, factor).any(axis=(1, 3))
+    blocks = np.asarray(padded.reshape(rows, factor, cols, factor).any(axis=(1, 3)))
     coarse = World(blocks, world.resolution_m * factor, world.origin, world.start, world.name)
     return _roomiest_pose(coarse, robot_radius_m)
 
