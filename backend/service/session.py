@@ -37,12 +37,18 @@ from backend.explore.go_to import GoTo, GoToSettings
 from backend.explore.teleop import TeleopPolicy, command_for_key
 from backend.links.base import LinkError
 from backend.service import snapshots
-from backend.service.disk_space import DiskFullError
+from backend.service.disk_space import DiskFullError, is_disk_full
 from backend.service.errors import ControlError
 from backend.service.frames import nan_to_none
 from backend.service.live_view import LiveView
 from backend.service.session_restore import ResumedRun, ended_note, rebuilding_note, rebuilt_note
-from backend.service.session_run import SessionConfig, SessionRun, Source, SourceFactory
+from backend.service.session_run import (
+    DISK_FULL_PAUSE,
+    SessionConfig,
+    SessionRun,
+    Source,
+    SourceFactory,
+)
 from backend.service.session_state import FinishReason, SessionState
 from backend.service.snapshot_jobs import Capture, SnapshotJobs
 from backend.service.storage import SessionRecord, Storage
@@ -104,7 +110,8 @@ class Session:
         self._rebuilt = threading.Event()
         self._restored_from = restored.state if restored is not None else None
         self._restore_note: str | None = None  # shown in ``error`` until the user carries on
-        self._reopen_log = False  # paused on a full disk: rebuild from the log before stepping
+        self._disk_full = False  # paused on a full disk: room first before stepping again
+        self._reopen_log = False  # ... and the run rebuilt from its log (a log write failed)
         if restored is None:
             self._run = self._open_run(None)
             self._rebuilt.set()
@@ -165,7 +172,7 @@ class Session:
                 # Give the reserve back so that the final snapshot, and deletes, find room;
                 # the run carries on from its log once there is room again.
                 self._storage.reserve.release()
-                self._reopen_log = True
+                self._disk_full = self._reopen_log = True
             if outcome.ended is not None:
                 self._finish(outcome.ended, outcome.error)
             return outcome.robot_dt_s
@@ -174,12 +181,14 @@ class Session:
         """Before a run that paused on a full disk steps again: room first, then the run
         rebuilt from its log (which ends with the last step taken: a write the disk cut short
         is cut off, or completed, and then replayed like any other)."""
-        if not self._reopen_log:
+        if not self._disk_full:
             return
         if not self._storage.reserve.restore():
             raise DiskFullError("the session cannot carry on yet")
-        self._reopen_log = False
-        await self._in_worker(self._reopen_from_log)
+        self._disk_full = False
+        if self._reopen_log:
+            self._reopen_log = False
+            await self._in_worker(self._reopen_from_log)
 
     def _reopen_from_log(self) -> None:
         with self._lock:
@@ -710,7 +719,8 @@ class Session:
                 started = time.monotonic()
                 robot_dt = await self._in_worker(self.step_blocking)
                 self._notify()
-                self._raise_periodic_failure()
+                if await self._paused_by_a_full_disk():
+                    continue  # the loop ends: the session is paused
                 now = time.monotonic()
                 if (
                     self.state is SessionState.RUNNING
@@ -738,11 +748,19 @@ class Session:
         finally:
             self._notify()
 
-    def _raise_periodic_failure(self) -> None:
-        """A periodic snapshot saved in the background failed: the run fails with it."""
+    async def _paused_by_a_full_disk(self) -> bool:
+        """A periodic snapshot saved in the background failed: on a full disk the run pauses
+        (the reserve given back for its final snapshot; its log is whole), else it fails."""
         failure, self._periodic_failure = self._periodic_failure, None
-        if failure is not None:
+        if failure is None:
+            return False
+        if not is_disk_full(failure):
             raise failure
+        log.warning("session %s paused: the disk is full", self.id)
+        self._storage.reserve.release()
+        self._disk_full = True
+        await self._in_worker(lambda: self._finish(SessionState.PAUSED, DISK_FULL_PAUSE))
+        return True
 
     async def _sleep(self, delay_s: float) -> None:
         """Wait for the pace, but wake at once on pause, stop or a speed change."""

@@ -5,7 +5,7 @@ once space is free again the server takes uploads again."""
 from __future__ import annotations
 
 import io
-import shutil
+import os
 import subprocess
 import time
 from collections.abc import Callable, Iterator
@@ -22,13 +22,13 @@ from backend.service.config import ServiceSettings
 from backend.service.disk_space import RESERVE_FILE
 
 SERVER = "http://127.0.0.1"
-DISK_BYTES = 12 * 1024 * 1024
+DISK_BYTES = 32 * 1024 * 1024
 FULL_RESERVE_BYTES = 8 * 1024 * 1024  # the server's own reserve (tests/conftest.py shrinks it)
 
 
 @pytest.fixture
 def small_disk(tmp_path: Path) -> Iterator[Path]:
-    """A 12 MB tmpfs: a real file system that fills up (needs root, as CI and make test run)."""
+    """A 32 MB tmpfs: a real file system that fills up (needs root, as CI and make test run)."""
     mount_point = tmp_path / "disk"
     mount_point.mkdir()
     mounted = subprocess.run(
@@ -55,18 +55,16 @@ def room_png(side_px: int = 300) -> bytes:
 
 
 def fill(disk: Path, leave_bytes: int) -> Path:
-    """Fill the disk until ``leave_bytes`` are left."""
+    """Fill the disk, then give ``leave_bytes`` of it back (a session may write meanwhile)."""
     filler = disk / "filler"
-    with filler.open("wb") as stream:
+    with filler.open("wb", buffering=0) as stream:  # nothing left to flush at the end
         try:
             while True:
-                stream.write(b"\0" * 65536)
+                stream.write(b"\0" * 4096)
                 stream.flush()
         except OSError:
             pass
-    filler.write_bytes(b"")  # measure the room, then take all of it but leave_bytes
-    free = shutil.disk_usage(disk).free
-    filler.write_bytes(b"\0" * max(0, free - leave_bytes))
+        os.ftruncate(stream.fileno(), max(0, os.fstat(stream.fileno()).st_size - leave_bytes))
     return filler
 
 
@@ -102,19 +100,30 @@ def test_a_full_disk_refuses_uploads_in_words_and_deletes_still_work(
         assert (data_dir / RESERVE_FILE).stat().st_size == FULL_RESERVE_BYTES
 
 
+@pytest.mark.parametrize(
+    ("snapshot_interval_s", "leave_bytes"),
+    # No room at all and no snapshot due: the next log line fails. Room for a few log lines
+    # (about 600 bytes each) but not for a snapshot's files: the periodic snapshot fails.
+    [(60.0, 0), (0.2, 24 * 1024)],
+    ids=["the log write finds the disk full", "a periodic snapshot finds it full"],
+)
 def test_a_running_session_pauses_on_a_full_disk_and_carries_on_once_there_is_room(
-    small_disk: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+    small_disk: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+    snapshot_interval_s: float,
+    leave_bytes: int,
 ) -> None:
     monkeypatch.setattr(disk_space, "RESERVE_BYTES", FULL_RESERVE_BYTES)
     data_dir = small_disk / "data"
-    settings = ServiceSettings(snapshot_interval_s=0.2)
+    settings = ServiceSettings(snapshot_interval_s=snapshot_interval_s)
     app = create_app(data_dir, small_disk / "none", settings)
     body = {"world_id": "arena", "particles": 10, "max_steps": 100_000, "autostart": True}
     with TestClient(app, base_url=SERVER) as c:
         session_id = c.post("/api/sessions", json=body).json()["id"]
         url = f"/api/sessions/{session_id}"
         wait(lambda: c.get(url).json()["steps"] >= 5)
-        filler = fill(small_disk, leave_bytes=0)
+        filler = fill(small_disk, leave_bytes=leave_bytes)
         wait(lambda: c.get(url).json()["state"] != "running")
         paused = c.get(url).json()
         assert paused["state"] == "paused" and "disk" in paused["error"], paused
