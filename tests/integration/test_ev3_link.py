@@ -40,6 +40,7 @@ from backend.sim.world import load_world
 from backend.slam.engine import SlamEngine
 from backend.slam.observation import Observation
 from backend.slam.settings import SlamSettings
+from tests.support import agent_peers
 
 ROOT = Path(__file__).resolve().parents[2]
 AGENT_DIR = ROOT / "ev3_agent"
@@ -47,43 +48,15 @@ TOKEN = "s3cret-token"
 STOP_BOUND_S = 0.5  # the safety requirement
 DEADMAN_S = 1.0  # the agent's default: longer than STOP_BOUND_S, so only drop detection meets it
 
-if str(AGENT_DIR) not in sys.path:
-    sys.path.insert(0, str(AGENT_DIR))
-import agent_config  # noqa: E402
-import agent_server  # noqa: E402
-import hardware_sim  # noqa: E402
 
 # --- helpers ---------------------------------------------------------------------------------
 
 
-class InProcessAgent:
-    """The agent with simulated hardware on a thread of this process."""
+class InProcessAgent(agent_peers.InProcessAgent):
+    """The real agent with simulated hardware, at real time, with this module's dead-man."""
 
     def __init__(self, world: str = "arena", **settings: Any) -> None:
-        overrides = {
-            "token": TOKEN,
-            "hardware": "sim",
-            "world": str(ROOT / "sim_worlds" / f"{world}.yaml"),
-            "host": "127.0.0.1",
-            "port": 0,
-            "sim_speed": 1.0,
-            "deadman_s": DEADMAN_S,
-        }
-        overrides.update(settings)
-        self.config = agent_config.load_config(None, overrides)
-        self.hardware = hardware_sim.SimHardware(self.config)
-        self.agent = agent_server.Agent(self.hardware, self.config)
-        self.port = self.agent.bind("127.0.0.1", 0)
-        self._thread = threading.Thread(target=self.agent.serve_forever, daemon=True)
-        self._thread.start()
-
-    def close(self) -> None:
-        self.agent.shutdown()
-        self._thread.join(timeout=5)
-        self.hardware.close()
-
-    def stops_after(self, t_s: float) -> list[float]:
-        return [t for t in self.hardware.stop_times_s if t >= t_s]
+        super().__init__(TOKEN, world, **{"sim_speed": 1.0, "deadman_s": DEADMAN_S, **settings})
 
 
 @pytest.fixture
@@ -193,52 +166,9 @@ def proxy(agent: InProcessAgent) -> Iterator[Proxy]:
     relay.close()
 
 
-class RawClient:
-    """A bare protocol client, for what the link would never send."""
-
+class RawClient(agent_peers.RawClient):
     def __init__(self, port: int) -> None:
-        self.sock = socket.create_connection(("127.0.0.1", port), timeout=5.0)
-        self._buffer = b""
-
-    def send(self, message: dict[str, Any] | bytes) -> None:
-        data = message if isinstance(message, bytes) else (json.dumps(message) + "\n").encode()
-        self.sock.sendall(data)
-
-    def recv(self, timeout_s: float = 3.0) -> dict[str, Any] | None:
-        """The next message, or None when the agent closed the connection."""
-        deadline = time.monotonic() + timeout_s
-        while b"\n" not in self._buffer:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise TimeoutError("no message from the agent")
-            self.sock.settimeout(remaining)
-            try:
-                data = self.sock.recv(65536)
-            except ConnectionResetError:
-                return None
-            if not data:
-                return None
-            self._buffer += data
-        line, self._buffer = self._buffer.split(b"\n", 1)
-        message: dict[str, Any] = json.loads(line)
-        return message
-
-    def recv_until(
-        self, accept: Callable[[dict[str, Any]], bool], timeout_s: float = 3.0
-    ) -> dict[str, Any]:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            message = self.recv(max(deadline - time.monotonic(), 0.01))
-            assert message is not None, "the agent closed the connection"
-            if accept(message):
-                return message
-
-    def hello(self, token: str = TOKEN, client_id: str = "raw") -> dict[str, Any] | None:
-        self.send({"type": "hello", "version": 1, "token": token, "client_id": client_id})
-        return self.recv()
-
-    def close(self) -> None:
-        self.sock.close()
+        super().__init__(port, TOKEN, timeout_s=3.0)
 
 
 def wait_for(condition: Callable[[], bool], timeout_s: float = 3.0) -> bool:

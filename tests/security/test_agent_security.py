@@ -10,63 +10,33 @@ where it listens.
 from __future__ import annotations
 
 import concurrent.futures
-import json
 import os
 import re
-import socket
 import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from tests.support import agent_peers
+
 ROOT = Path(__file__).resolve().parents[2]
 AGENT_DIR = ROOT / "ev3_agent"
 TOKEN = "security-test-token"
-if str(AGENT_DIR) not in sys.path:
-    sys.path.insert(0, str(AGENT_DIR))
-import agent_auth  # noqa: E402
-import agent_config  # noqa: E402
+import agent_auth  # noqa: E402  (on the path: tests.support.agent_peers puts it there)
 import agent_protocol  # noqa: E402
-import agent_server  # noqa: E402
-import hardware_sim  # noqa: E402
 
 # --- helpers ---------------------------------------------------------------------------------
 
 
-class InProcessAgent:
-    """A real agent server object with simulated hardware, on a thread of this process."""
+class InProcessAgent(agent_peers.InProcessAgent):
+    """The real agent with simulated hardware, fast, with this module's token."""
 
     def __init__(self) -> None:
-        self.config = agent_config.load_config(
-            None,
-            {
-                "token": TOKEN,
-                "hardware": "sim",
-                "world": str(ROOT / "sim_worlds" / "arena.yaml"),
-                "host": "127.0.0.1",
-                "port": 0,
-                "sim_speed": 20.0,
-            },
-        )
-        self.hardware = hardware_sim.SimHardware(self.config)
-        self.agent = agent_server.Agent(self.hardware, self.config)
-        self.port = self.agent.bind("127.0.0.1", 0)
-        self._thread = threading.Thread(target=self.agent.serve_forever, daemon=True)
-        self._thread.start()
-
-    def pose(self) -> tuple[list[float], tuple[int, int]]:
-        """The simulator's true pose and the encoder counts: what 'did not move' means."""
-        return self.hardware.truth(), self.hardware.encoder_counts()
-
-    def close(self) -> None:
-        self.agent.shutdown()
-        self._thread.join(timeout=5)
-        self.hardware.close()
+        super().__init__(TOKEN, sim_speed=20.0)
 
 
 @pytest.fixture
@@ -76,52 +46,9 @@ def agent() -> Iterator[InProcessAgent]:
     running.close()
 
 
-class RawClient:
-    """A bare protocol client: it sends what the server's link never would."""
-
+class RawClient(agent_peers.RawClient):
     def __init__(self, port: int) -> None:
-        self.sock = socket.create_connection(("127.0.0.1", port), timeout=10.0)
-        self._buffer = b""
-
-    def send(self, message: dict[str, Any] | bytes) -> None:
-        data = message if isinstance(message, bytes) else (json.dumps(message) + "\n").encode()
-        self.sock.sendall(data)
-
-    def recv(self, timeout_s: float = 10.0) -> dict[str, Any] | None:
-        """The next message, or None when the agent closed the connection."""
-        deadline = time.monotonic() + timeout_s
-        while b"\n" not in self._buffer:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise TimeoutError("no message from the agent")
-            self.sock.settimeout(remaining)
-            try:
-                data = self.sock.recv(65536)
-            except ConnectionResetError:
-                return None
-            if not data:
-                return None
-            self._buffer += data
-        line, self._buffer = self._buffer.split(b"\n", 1)
-        message: dict[str, Any] = json.loads(line)
-        return message
-
-    def recv_until(
-        self, accept: Callable[[dict[str, Any]], bool], timeout_s: float = 10.0
-    ) -> dict[str, Any]:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            message = self.recv(max(deadline - time.monotonic(), 0.01))
-            assert message is not None, "the agent closed the connection"
-            if accept(message):
-                return message
-
-    def hello(self, token: str = TOKEN, client_id: str = "raw") -> dict[str, Any] | None:
-        self.send({"type": "hello", "version": 1, "token": token, "client_id": client_id})
-        return self.recv()
-
-    def close(self) -> None:
-        self.sock.close()
+        super().__init__(port, TOKEN, timeout_s=10.0)
 
 
 def reply_to(client: RawClient, seq: int) -> dict[str, Any]:
