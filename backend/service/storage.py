@@ -15,7 +15,9 @@ handlers and session worker threads can all write.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sqlite3
 import threading
 import time
@@ -323,12 +325,15 @@ class Storage:
             return int(self._db.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0])
 
     def used_bytes(self) -> int:
-        """Bytes of every file in the data directory (the database among them)."""
-        return sum(
-            p.stat().st_size
-            for p in self.data_dir.rglob("*")
-            if p.is_file() and p.name != RESERVE_FILE
-        )
+        """Bytes of every file in the data directory (the database among them, the reserve
+        not). Sessions are deleted meanwhile by other requests: what vanishes is not counted."""
+        total = 0
+        for folder, _, names in os.walk(self.data_dir):  # a folder gone by now is skipped
+            for name in names:
+                if name != RESERVE_FILE:
+                    with contextlib.suppress(FileNotFoundError):
+                        total += os.stat(os.path.join(folder, name)).st_size
+        return total
 
     def check_room(self, kind: StoredKind, incoming_bytes: int = 0) -> None:
         """QuotaError unless one more world, log or session (of ``incoming_bytes``) fits;
