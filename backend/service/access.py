@@ -23,7 +23,6 @@ from __future__ import annotations
 import base64
 import hmac
 import ipaddress
-import json
 import os
 from collections.abc import Awaitable, Callable, Iterable, MutableMapping
 from dataclasses import dataclass, field
@@ -31,6 +30,8 @@ from http import cookies
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl, urlencode, urlsplit
+
+from starlette.responses import JSONResponse, RedirectResponse, Response
 
 TOKEN_COOKIE = "ev3slam_token"
 TOKEN_FILE = "token"  # in the data directory, mode 0600
@@ -169,26 +170,17 @@ class AccessGuard:
 
     async def _sign_in(self, scope: Scope, send: Send, token: str, path: str) -> None:
         """``?token=…``: set the cookie if it is right, and send the page again without it."""
-        kept = [(k, v) for k, v in parse_qsl(scope.get("query_string", b"").decode("latin-1"))]
-        kept = [(k, v) for k, v in kept if k != "token"]
-        location = path + (f"?{urlencode(kept)}" if kept else "")
-        response_headers = [(b"location", location.encode("latin-1"))]
-        if self.policy.token is not None and self.policy.token_matches(token):
-            cookie = cookies.SimpleCookie()
-            cookie[TOKEN_COOKIE] = token
-            morsel = cookie[TOKEN_COOKIE]
-            morsel["httponly"] = True
-            morsel["samesite"] = "Strict"
-            morsel["path"] = "/"
-            response_headers.append((b"set-cookie", morsel.OutputString().encode("latin-1")))
-        elif self.policy.token is not None:
-            body = json.dumps(
-                {"detail": "the token in the link is not this server's; " + SIGN_IN_HINT}
-            )
-            await _send_json(send, 401, body)
-            return
-        await send({"type": "http.response.start", "status": 303, "headers": response_headers})
-        await send({"type": "http.response.body", "body": b""})
+        query = parse_qsl(scope.get("query_string", b"").decode("latin-1"))
+        kept = [(k, v) for k, v in query if k != "token"]
+        response: Response
+        if self.policy.token is not None and not self.policy.token_matches(token):
+            detail = "the token in the link is not this server's; " + SIGN_IN_HINT
+            response = JSONResponse({"detail": detail}, status_code=401)
+        else:
+            response = RedirectResponse(path + (f"?{urlencode(kept)}" if kept else ""), 303)
+            if self.policy.token is not None:
+                response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
+        await response(scope, _no_body, send)
 
 
 def _headers(scope: Scope) -> dict[str, str]:
@@ -232,15 +224,14 @@ def _presented_token(headers: dict[str, str]) -> str | None:
 async def _refuse(scope: Scope, receive: Receive, send: Send, status: int, detail: str) -> None:
     if scope["type"] == "websocket":
         await receive()  # the connect event
+        reason = detail[:120]  # a close frame's reason holds at most 123 bytes
         await send(
-            {"type": "websocket.close", "code": WEBSOCKET_POLICY_VIOLATION, "reason": detail[:120]}
+            {"type": "websocket.close", "code": WEBSOCKET_POLICY_VIOLATION, "reason": reason}
         )
         return
-    await _send_json(send, status, json.dumps({"detail": detail}))
+    await JSONResponse({"detail": detail}, status_code=status)(scope, receive, send)
 
 
-async def _send_json(send: Send, status: int, body: str) -> None:
-    data = body.encode("utf-8")
-    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(data)).encode())]
-    await send({"type": "http.response.start", "status": status, "headers": headers})
-    await send({"type": "http.response.body", "body": data})
+async def _no_body() -> MutableMapping[str, Any]:
+    """A receive channel for answers that never read the request."""
+    return {"type": "http.request", "body": b"", "more_body": False}

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from fastapi import HTTPException
+from fastapi.responses import JSONResponse
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -65,7 +66,8 @@ class BodyLimits:
         allowed = limit.max_bytes + MULTIPART_SLACK_BYTES
         declared = _content_length(scope)
         if declared is not None and declared > allowed:
-            await _answer_413(send, BodyTooLarge(limit, declared))
+            refusal = BodyTooLarge(limit, declared)
+            await JSONResponse({"detail": refusal.detail}, status_code=413)(scope, receive, send)
             return
         received = 0
 
@@ -87,15 +89,6 @@ def _content_length(scope: Scope) -> int | None:
             text = value.decode("latin-1").strip()
             return int(text) if text.isdigit() else None
     return None
-
-
-async def _answer_413(send: Send, error: BodyTooLarge) -> None:
-    import json
-
-    body = json.dumps({"detail": error.detail}).encode("utf-8")
-    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
-    await send({"type": "http.response.start", "status": 413, "headers": headers})
-    await send({"type": "http.response.body", "body": body})
 
 
 def _megabytes(size_bytes: int) -> str:

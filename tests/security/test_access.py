@@ -61,7 +61,7 @@ def test_the_sign_in_link_sets_a_strict_http_only_cookie_and_drops_the_token(
     assert reply.status_code == 303 and reply.headers["location"] == "/?session=abc"
     cookie = reply.headers["set-cookie"]
     assert f"{TOKEN_COOKIE}={TOKEN}" in cookie
-    assert "HttpOnly" in cookie and "SameSite=Strict" in cookie
+    assert "httponly" in cookie.lower() and "samesite=strict" in cookie.lower()
     assert client.get("/api/worlds").status_code == 200  # the client kept the cookie
     wrong = TestClient(client.app, base_url=SERVER).get(
         f"/?token={new_token()}", follow_redirects=False
