@@ -8,10 +8,12 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 DATA_DIR ?= data
 FRONTEND_SOURCES := $(shell find frontend/src frontend/index.html frontend/build.mjs -type f 2>/dev/null)
+# What `npm run build` makes: the dashboard, and Swagger UI's files for /docs (no CDN).
+FRONTEND_BUILT := frontend/dist/index.html frontend/dist/docs-assets/swagger-ui-bundle.js
 
 .PHONY: setup run test lint typecheck pytest frontend-check bench lock clean
 
-setup: $(VENV)/.apt-installed $(VENV)/.installed frontend/dist/index.html
+setup: $(VENV)/.apt-installed $(VENV)/.installed $(FRONTEND_BUILT)
 
 run: setup
 	$(PY) -m backend serve --host $(HOST) --port $(PORT) --data-dir $(DATA_DIR)
@@ -62,6 +64,6 @@ frontend/node_modules/.installed: frontend/package.json frontend/package-lock.js
 	cd frontend && npm ci --no-audit --no-fund --loglevel=error
 	touch $@
 
-frontend/dist/index.html: frontend/node_modules/.installed $(FRONTEND_SOURCES)
+$(FRONTEND_BUILT) &: frontend/node_modules/.installed $(FRONTEND_SOURCES)
 	cd frontend && npm run --silent build
-	touch $@
+	touch $(FRONTEND_BUILT)

@@ -1,6 +1,7 @@
 // Build the dashboard, or build and run its unit tests.
 //
-//   node build.mjs        src/main.ts -> dist/main.js (+ style.css, index.html), minified, with source maps
+//   node build.mjs        src/main.ts -> dist/main.js (+ style.css, index.html), minified, with source maps,
+//                         and Swagger UI's files (npm swagger-ui-dist) -> dist/docs-assets/ for /docs
 //   node build.mjs test   test/**/*.test.ts -> bundled into node_modules/.cache, run with `node --test`
 //
 // esbuild only strips types; `npm run check` (tsc --noEmit) does the type checking.
@@ -14,6 +15,16 @@ import * as esbuild from "esbuild";
 const root = dirname(fileURLToPath(import.meta.url));
 const dist = join(root, "dist");
 const testOut = join(root, "node_modules", ".cache", "ev3slam-tests");
+// What the backend's /docs page loads (backend/service/app.py), copied so that it needs no CDN.
+const swaggerUi = join(root, "node_modules", "swagger-ui-dist");
+const docsAssets = [
+  "swagger-ui-bundle.js",
+  "swagger-ui-bundle.js.LICENSE.txt",
+  "swagger-ui.css",
+  "favicon-32x32.png",
+  "LICENSE",
+  "NOTICE",
+];
 
 async function buildApp() {
   rmSync(dist, { recursive: true, force: true });
@@ -31,6 +42,10 @@ async function buildApp() {
     logLevel: "warning",
   });
   copyFileSync(join(root, "index.html"), join(dist, "index.html"));
+  mkdirSync(join(dist, "docs-assets"));
+  for (const name of docsAssets) {
+    copyFileSync(join(swaggerUi, name), join(dist, "docs-assets", name));
+  }
   console.log(`built ${dist}: ${readdirSync(dist).sort().join(", ")}`);
 }
 

@@ -26,6 +26,12 @@ lower-left pixel, as ROS map_server expects. Files:
     bounds because a quads tree cannot grow.
 ``trajectory.csv``
     ``t,x,y,theta``, one row per processed step, ``t`` as the log gave it.
+
+Every map file is written from :func:`export_grid`: the grid with ``map_hygiene``'s rules
+applied (lone occupied dots and free rays beyond the walls become unknown). The
+``*_bytes`` functions and :func:`export_bytes` apply them; the in-memory helpers
+(:func:`trinary_image`, :func:`map_matrix`, :func:`map_quadtree`) convert the grid they
+are given as it is.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ import quads
 import yaml
 from PIL import Image
 
+from backend.export.map_hygiene import clean_grid
 from backend.files import write_atomic
 from backend.slam.grid_map import OccupancyGrid
 
@@ -54,6 +61,12 @@ FILE_NAMES = (
     "map_quadtree.pickle",
     "trajectory.csv",
 )
+
+
+def export_grid(grid: OccupancyGrid) -> OccupancyGrid:
+    """The grid the map files hold: ``grid`` cleaned by ``map_hygiene`` (the same grid when
+    there is nothing to remove; cleaning it again changes nothing)."""
+    return clean_grid(grid)[0]
 
 
 def _class_codes(
@@ -73,7 +86,11 @@ def trinary_image(grid: OccupancyGrid) -> np.ndarray:
 
 
 def map_pgm_bytes(grid: OccupancyGrid) -> bytes:
-    """Binary PGM (P5, maxval 255) of the trinary image."""
+    """Binary PGM (P5, maxval 255) of the trinary image of :func:`export_grid`."""
+    return _pgm_bytes(export_grid(grid))
+
+
+def _pgm_bytes(grid: OccupancyGrid) -> bytes:
     image = trinary_image(grid)
     rows, cols = image.shape
     header = f"P5\n# ev3slam map, {grid.resolution_m} m/pixel\n{cols} {rows}\n255\n"
@@ -95,7 +112,11 @@ def map_yaml_text(grid: OccupancyGrid, image_name: str = "map.pgm") -> str:
 
 
 def map_png_bytes(grid: OccupancyGrid) -> bytes:
-    """Greyscale PNG: white free, black occupied, grey (205) unknown."""
+    """Greyscale PNG of :func:`export_grid`: white free, black occupied, grey (205) unknown."""
+    return _png_bytes(export_grid(grid))
+
+
+def _png_bytes(grid: OccupancyGrid) -> bytes:
     image = np.rint(255.0 * (1.0 - grid.probability())).astype(np.uint8)
     image[grid.log_odds == 0.0] = PGM_UNKNOWN
     buffer = io.BytesIO()
@@ -112,7 +133,9 @@ def grid_from_matrix(
     matrix: np.ndarray, origin_xy_m: tuple[float, float], resolution_m: float
 ) -> OccupancyGrid:
     """The grid of a saved ``.npy`` matrix (the inverse of :func:`map_matrix` for the classes:
-    log-odds +1 occupied, -1 free, 0 unknown), to rebuild the files derived from it."""
+    log-odds +1 occupied, -1 free, 0 unknown), to rebuild the files derived from it. A saved
+    matrix is already clean: its occupied cells, at twice the threshold, count as confirmed
+    for ``map_hygiene``, so that the files rebuilt from it hold exactly its cells."""
     log_odds = np.zeros(matrix.shape, dtype=np.float32)
     log_odds[matrix == NPY_OCCUPIED] = 1.0
     log_odds[matrix == NPY_FREE] = -1.0
@@ -126,6 +149,11 @@ def grid_from_matrix(
 
 
 def map_npy_bytes(grid: OccupancyGrid) -> bytes:
+    """The ``.npy`` file of :func:`map_matrix` of :func:`export_grid`."""
+    return _npy_bytes(export_grid(grid))
+
+
+def _npy_bytes(grid: OccupancyGrid) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, map_matrix(grid), allow_pickle=False)
     return buffer.getvalue()
@@ -155,6 +183,11 @@ def map_quadtree(grid: OccupancyGrid, include_free: bool = True) -> quads.QuadTr
 
 
 def map_quadtree_bytes(grid: OccupancyGrid, include_free: bool = True) -> bytes:
+    """The pickled :func:`map_quadtree` of :func:`export_grid`."""
+    return _quadtree_bytes(export_grid(grid), include_free)
+
+
+def _quadtree_bytes(grid: OccupancyGrid, include_free: bool = True) -> bytes:
     return pickle.dumps(map_quadtree(grid, include_free), protocol=pickle.HIGHEST_PROTOCOL)
 
 
@@ -166,17 +199,23 @@ def trajectory_csv_text(trajectory: np.ndarray) -> str:
     return "\n".join(lines) + "\n"
 
 
-def export_bytes(grid: OccupancyGrid, trajectory: np.ndarray | None = None) -> dict[str, bytes]:
-    """Every file's name and content, in memory."""
+def export_bytes(
+    grid: OccupancyGrid, trajectory: np.ndarray | None = None, *, with_quadtree: bool = True
+) -> dict[str, bytes]:
+    """Every file's name and content, in memory: the map files of one :func:`export_grid`
+    (cleaned once). ``with_quadtree=False`` leaves out ``map_quadtree.pickle``, the slow one."""
     traj = grid.trajectory if trajectory is None else trajectory
-    return {
-        "map.pgm": map_pgm_bytes(grid),
+    grid = export_grid(grid)
+    files = {
+        "map.pgm": _pgm_bytes(grid),
         "map.yaml": map_yaml_text(grid, "map.pgm").encode("utf-8"),
-        "map.png": map_png_bytes(grid),
-        "map.npy": map_npy_bytes(grid),
-        "map_quadtree.pickle": map_quadtree_bytes(grid),
-        "trajectory.csv": trajectory_csv_text(traj).encode("utf-8"),
+        "map.png": _png_bytes(grid),
+        "map.npy": _npy_bytes(grid),
     }
+    if with_quadtree:
+        files["map_quadtree.pickle"] = _quadtree_bytes(grid)
+    files["trajectory.csv"] = trajectory_csv_text(traj).encode("utf-8")
+    return files
 
 
 def export_all(

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -25,10 +26,24 @@ from backend.service.worlds import WorldCatalogue
 from backend.sim.world import BUNDLED_WORLDS_DIR
 
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
+# Swagger UI's files (npm swagger-ui-dist), which frontend/build.mjs copies into the build:
+# /docs loads them from here rather than from a CDN, so that it works offline.
+DOCS_ASSETS = "docs-assets"
+SWAGGER_JS, SWAGGER_CSS, SWAGGER_FAVICON = (
+    "swagger-ui-bundle.js",
+    "swagger-ui.css",
+    "favicon-32x32.png",
+)
 
 _NOT_BUILT_PAGE = """<!doctype html><title>EV3 SLAM</title>
 <p>The dashboard has not been built. Run <code>make run</code>, which builds it into
 <code>frontend/dist</code> and serves it here.</p>"""
+
+_DOCS_NOT_BUILT_PAGE = """<!doctype html><title>EV3 SLAM API</title>
+<p>The interactive API docs come with the dashboard's build, which is missing. Run
+<code>make run</code>, which builds it into <code>frontend/dist</code> (Swagger UI's files in
+<code>frontend/dist/docs-assets</code>) and serves the docs here. Meanwhile the API's
+OpenAPI schema is at <a href="/openapi.json">/openapi.json</a>.</p>"""
 
 
 def create_app(
@@ -52,7 +67,14 @@ def create_app(
         yield
         await manager.shutdown()  # pause running sessions and write their final snapshots
 
-    app = FastAPI(title="EV3 SLAM", version=backend.__version__, lifespan=lifespan)
+    # /docs is served below from local files; ReDoc is off (it would need a CDN too).
+    app = FastAPI(
+        title="EV3 SLAM",
+        version=backend.__version__,
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
+    )
     app.state.data_dir = data_dir
     app.state.settings = settings
     app.state.storage = storage
@@ -90,6 +112,28 @@ def create_app(
     app.include_router(worlds_router)
     app.include_router(sessions_router)
     app.include_router(websocket_router)
+
+    docs_assets = frontend_dist / DOCS_ASSETS
+    docs_built = all((docs_assets / name).is_file() for name in (SWAGGER_JS, SWAGGER_CSS))
+
+    @app.get("/docs", include_in_schema=False, response_class=HTMLResponse)
+    def docs(request: Request) -> HTMLResponse:
+        """Swagger UI, every file from this server: its page loads nothing from elsewhere."""
+        if not docs_built:
+            return HTMLResponse(_DOCS_NOT_BUILT_PAGE)
+        root = request.scope.get("root_path", "").rstrip("/")
+        return get_swagger_ui_html(
+            openapi_url=f"{root}{app.openapi_url}",
+            title=f"{app.title} - Swagger UI",
+            swagger_js_url=f"{root}/{DOCS_ASSETS}/{SWAGGER_JS}",
+            swagger_css_url=f"{root}/{DOCS_ASSETS}/{SWAGGER_CSS}",
+            swagger_favicon_url=f"{root}/{DOCS_ASSETS}/{SWAGGER_FAVICON}",
+            # null: no badge that sends the schema to validator.swagger.io
+            swagger_ui_parameters={"validatorUrl": None},
+        )
+
+    if docs_built:  # also when the dashboard itself is not built
+        app.mount(f"/{DOCS_ASSETS}", StaticFiles(directory=docs_assets), name=DOCS_ASSETS)
 
     # Outermost: nothing else runs for a request the guard refuses.
     app.add_middleware(AccessGuard, policy=access if access is not None else AccessPolicy())

@@ -89,17 +89,7 @@ def export_files(grid: OccupancyGrid, *, with_quadtree: bool = True) -> dict[str
     one insert per cell), a hundred times the rest; periodic snapshots of a
     running session leave it out (``with_quadtree=False``).
     """
-    if with_quadtree:
-        return export_bytes(grid)
-    from backend.export import map_files
-
-    return {
-        "map.pgm": map_files.map_pgm_bytes(grid),
-        "map.yaml": map_files.map_yaml_text(grid, "map.pgm").encode("utf-8"),
-        "map.png": map_files.map_png_bytes(grid),
-        "map.npy": map_files.map_npy_bytes(grid),
-        "trajectory.csv": map_files.trajectory_csv_text(grid.trajectory).encode("utf-8"),
-    }
+    return export_bytes(grid, with_quadtree=with_quadtree)
 
 
 def zip_files(files: dict[str, bytes]) -> bytes:
