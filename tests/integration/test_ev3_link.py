@@ -41,6 +41,7 @@ from backend.slam.engine import SlamEngine
 from backend.slam.observation import Observation
 from backend.slam.settings import SlamSettings
 from tests.support import agent_peers
+from tests.support.agent_peers import FakeAgent, Script
 
 ROOT = Path(__file__).resolve().parents[2]
 AGENT_DIR = ROOT / "ev3_agent"
@@ -602,42 +603,17 @@ FAKE_WELCOME = {
 }
 
 
-class FakePeer:
-    """A listener of this test on 127.0.0.1 that answers each hello with a script of its own."""
+def welcoming(script: Script, welcome: dict[str, Any] = FAKE_WELCOME) -> Script:
+    """A fake agent's script: take the hello, answer ``welcome``, then run ``script``."""
 
-    def __init__(
-        self, script: Callable[[socket.socket], None], welcome: dict[str, Any] = FAKE_WELCOME
-    ) -> None:
-        self.script = script
-        self.welcome = welcome
-        self.accept_times_s: list[float] = []
-        self._listener = socket.create_server(("127.0.0.1", 0))
-        self._listener.settimeout(0.1)
-        self.port = int(self._listener.getsockname()[1])
-        self._closed = False
-        threading.Thread(target=self._accept_loop, daemon=True).start()
-
-    def _accept_loop(self) -> None:
-        while not self._closed:
-            try:
-                conn, _ = self._listener.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            self.accept_times_s.append(time.monotonic())
-            threading.Thread(target=self._run, args=(conn,), daemon=True).start()
-
-    def _run(self, conn: socket.socket) -> None:
-        with contextlib.suppress(OSError), conn:
+    def run(conn: socket.socket) -> None:
+        with conn:
             conn.settimeout(5.0)
             conn.recv(65536)  # the hello
-            conn.sendall((json.dumps(self.welcome) + "\n").encode())
-            self.script(conn)
+            conn.sendall((json.dumps(welcome) + "\n").encode())
+            script(conn)
 
-    def close(self) -> None:
-        self._closed = True
-        self._listener.close()
+    return run
 
 
 def attempts_within(window_s: float, timing: ChannelTiming) -> int:
@@ -653,7 +629,7 @@ def attempts_within(window_s: float, timing: ChannelTiming) -> int:
 
 def test_a_peer_that_welcomes_and_hangs_up_is_called_ever_less_often() -> None:
     """A connection that drops at once does not reset the backoff (it did: ten calls a second)."""
-    peer = FakePeer(lambda conn: None)  # welcome, then close
+    peer = FakeAgent(welcoming(lambda conn: None))  # welcome, then close
     timing = ChannelTiming()  # backoff from 0.05 s, doubling up to 2 s
     window_s = 3.0
     link = EV3Link("127.0.0.1", peer.port, TOKEN, timing=timing)
@@ -675,7 +651,7 @@ def test_a_line_of_8_mib_without_a_newline_drops_the_link_with_the_reason() -> N
             conn.sendall(chunk)
         time.sleep(5)
 
-    peer = FakePeer(flood)
+    peer = FakeAgent(welcoming(flood))
     changes: list[tuple[bool, str | None]] = []
     link = EV3Link(
         "127.0.0.1",
@@ -696,7 +672,7 @@ def test_a_line_of_8_mib_without_a_newline_drops_the_link_with_the_reason() -> N
 
 def test_a_welcome_without_the_robot_is_a_clean_link_error_and_not_retried() -> None:
     welcome = {k: v for k, v in FAKE_WELCOME.items() if k != "robot"}
-    peer = FakePeer(lambda conn: time.sleep(5), welcome)
+    peer = FakeAgent(welcoming(lambda conn: time.sleep(5), welcome))
     try:
         with pytest.raises(IncompatibleAgentError, match="the EV3 agent's welcome lacks robot"):
             EV3Link("127.0.0.1", peer.port, TOKEN, timing=ChannelTiming(connect_timeout_s=2.0))

@@ -16,7 +16,7 @@ import socket
 import struct
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from backend.service.robot_targets import (
     WrongTokenBrake,
     unreachable_text,
 )
+from tests.support.agent_peers import Script, fake_agent
 
 LOOPBACK_URL = "http://127.0.0.1"
 TOKEN = "robot-link-test-token"
@@ -47,58 +48,6 @@ ROBOT = {
     "turret_angles_deg": [-90.0 + 5.0 * i for i in range(36)],
 }
 WELCOME = {"type": "welcome", "version": 1, "agent_id": "fake", "last_seq": 0, "robot": ROBOT}
-
-Script = Callable[[socket.socket], None]
-
-# --- a fake agent: a listener of this test --------------------------------------------------
-
-
-class FakeAgent:
-    """Listens on ``host`` (loopback) and runs ``script`` on every accepted connection."""
-
-    def __init__(self, script: Script, host: str = "127.0.0.1", port: int = 0) -> None:
-        self.script = script
-        self.accepted = 0
-        self._listener = socket.create_server((host, port))
-        self._listener.settimeout(0.1)
-        self.host, self.port = host, int(self._listener.getsockname()[1])
-        self._closed = False
-        self._conns: list[socket.socket] = []
-        self._thread = threading.Thread(target=self._accept_loop, daemon=True)
-        self._thread.start()
-
-    def _accept_loop(self) -> None:
-        while not self._closed:
-            try:
-                conn, _ = self._listener.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            self.accepted += 1
-            self._conns.append(conn)
-            threading.Thread(target=self._run, args=(conn,), daemon=True).start()
-
-    def _run(self, conn: socket.socket) -> None:
-        with contextlib.suppress(OSError):
-            self.script(conn)
-
-    def close(self) -> None:
-        self._closed = True
-        self._listener.close()
-        self._thread.join(timeout=2)
-        for conn in self._conns:
-            with contextlib.suppress(OSError):
-                conn.close()
-
-
-@contextlib.contextmanager
-def fake_agent(script: Script, host: str = "127.0.0.1", port: int = 0) -> Iterator[FakeAgent]:
-    agent = FakeAgent(script, host, port)
-    try:
-        yield agent
-    finally:
-        agent.close()
 
 
 def read_line(conn: socket.socket) -> bytes:

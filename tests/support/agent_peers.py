@@ -4,12 +4,13 @@ tests and the security tests (import as ``tests.support.agent_peers``)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -108,3 +109,59 @@ class RawClient:
 
     def close(self) -> None:
         self.sock.close()
+
+
+Script = Callable[[socket.socket], None]
+
+
+class FakeAgent:
+    """A listener of the test on a loopback address that runs ``script`` on every connection
+    it accepts: an agent that answers as no real one would (or as a real one, by hand)."""
+
+    def __init__(self, script: Script, host: str = "127.0.0.1", port: int = 0) -> None:
+        self.script = script
+        self.accept_times_s: list[float] = []
+        self._listener = socket.create_server((host, port))
+        self._listener.settimeout(0.1)
+        self.host, self.port = host, int(self._listener.getsockname()[1])
+        self._closed = False
+        self._conns: list[socket.socket] = []
+        self._thread = threading.Thread(target=self._accept_loop, daemon=True)
+        self._thread.start()
+
+    @property
+    def accepted(self) -> int:
+        return len(self.accept_times_s)
+
+    def _accept_loop(self) -> None:
+        while not self._closed:
+            try:
+                conn, _ = self._listener.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.accept_times_s.append(time.monotonic())
+            self._conns.append(conn)
+            threading.Thread(target=self._run, args=(conn,), daemon=True).start()
+
+    def _run(self, conn: socket.socket) -> None:
+        with contextlib.suppress(OSError):
+            self.script(conn)
+
+    def close(self) -> None:
+        self._closed = True
+        self._listener.close()
+        self._thread.join(timeout=2)
+        for conn in self._conns:
+            with contextlib.suppress(OSError):
+                conn.close()
+
+
+@contextlib.contextmanager
+def fake_agent(script: Script, host: str = "127.0.0.1", port: int = 0) -> Iterator[FakeAgent]:
+    agent = FakeAgent(script, host, port)
+    try:
+        yield agent
+    finally:
+        agent.close()
