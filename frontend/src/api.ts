@@ -70,7 +70,8 @@ export interface LogSessionRequest {
   particles: number;
   max_steps: number;
   speed: number;
-  rectilinear_walls: boolean;
+  /** Left out: the server picks by the log's sensor (on for the EV3's, off for laser scanners). */
+  rectilinear_walls?: boolean;
 }
 
 export type ControlAction = "start" | "pause" | "step" | "stop" | "reset";

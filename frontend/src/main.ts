@@ -96,6 +96,8 @@ class Dashboard {
   /** After a pause or the end: waiting for the final snapshot's files (`saving_map`). */
   private awaitingFinalMap = false;
   private busy = false;
+  /** The user set the wall-prior box: replays send it (else the server picks by the sensor). */
+  private wallsChosen = false;
   /** The "Go to" tool: a tap on the map picks the robot's goal. */
   private goToOn = false;
   /** The goal whose outcome the page last told the user about (x, y and status). */
@@ -167,6 +169,9 @@ class Dashboard {
     for (const field of runSettings) {
       field.addEventListener("input", () => this.updateButtons()); // other settings: a new run
     }
+    this.fields.squareWalls.addEventListener("input", () => {
+      this.wallsChosen = true;
+    });
     byId("fit").addEventListener("click", () => this.renderer.fit());
     for (const layer of ["world", "truth", "odometry", "trajectory", "particles", "scan"] as const) {
       const box = byId<HTMLInputElement>(`layer-${layer}`);
@@ -246,7 +251,8 @@ class Dashboard {
       map_to_world: [0, 0, 0], // a simulated session maps in the world frame
     };
     this.renderer.previewStart = world.start;
-    if (this.session === null || this.session.world_id !== world.id) {
+    // Another world, or any world picked under a replay: the next run is a simulator run.
+    if (this.session === null || this.session.world_id !== world.id || this.settings?.source === "log") {
       this.detach();
       this.renderer.view.userMoved = false;
       this.renderer.fit();
@@ -290,6 +296,11 @@ class Dashboard {
 
   /** Start (or step) the session, creating one first when the settings call for a new one. */
   private async run(action: "start" | "step"): Promise<void> {
+    const logId = this.replayAgainLogId();
+    if (logId !== null) {
+      await this.guard(() => this.replayLog(logId, action));
+      return;
+    }
     const wanted = this.wanted();
     if (wanted === null && !this.reusable(null)) {
       this.showSessionError("Pick a world first.");
@@ -312,16 +323,33 @@ class Dashboard {
     });
   }
 
-  /** Replay an uploaded log as a new session with the Run panel's settings, and start it. */
-  private async replayLog(logId: string): Promise<void> {
-    const request: LogSessionRequest = { source: "log", log_id: logId, ...this.runFields() };
+  /**
+   * Replay an uploaded log as a new session with the Run panel's settings, and start (or step)
+   * it. The wall prior is sent only if the user set the box: otherwise the server picks it by
+   * the log's sensor (on for the EV3's, off for laser scanners).
+   */
+  private async replayLog(logId: string, action: "start" | "step" = "start"): Promise<void> {
+    const { rectilinear_walls, ...fields } = this.runFields();
+    const request: LogSessionRequest = {
+      source: "log",
+      log_id: logId,
+      ...fields,
+      ...(this.wallsChosen ? { rectilinear_walls } : {}),
+    };
     const { id } = await this.api.createSession(request);
     const info = await this.api.getSession(id);
     const world = info.world_id ? this.worlds.worlds.find((w) => w.id === info.world_id) : undefined;
     if (world) this.worlds.select(world); // a simulator log: show its world under the map
     this.attach(info);
-    this.session = await this.api.control(id, "start");
+    this.session = await this.api.control(id, action);
     this.updateButtons();
+  }
+
+  /** The log of the shown replay once it has ended: Start and Step replay it again. */
+  private replayAgainLogId(): string | null {
+    if (this.settings?.source !== "log" || !this.session?.log_id) return null;
+    const state = this.sessionState();
+    return state === "finished" || state === "failed" ? this.session.log_id : null;
   }
 
   /** Create a session that drives a real EV3 with the Run panel's policy, and show it. */
@@ -548,9 +576,10 @@ class Dashboard {
     const state = this.sessionState();
     const s = buttonStates(state, this.worlds.selected !== null);
     const wanted = this.wanted();
-    const fresh = wanted !== null && !this.reusable(wanted) && state !== "running";
+    const again = this.replayAgainLogId() !== null;
+    const fresh = again || (wanted !== null && !this.reusable(wanted) && state !== "running");
     this.buttons.start.disabled = this.busy || !(s.start || fresh);
-    this.buttons.start.textContent = fresh && this.session !== null ? "New run" : s.startLabel;
+    this.buttons.start.textContent = again ? "Replay again" : fresh && this.session !== null ? "New run" : s.startLabel;
     this.buttons.pause.disabled = this.busy || !s.pause;
     this.buttons.step.disabled = this.busy || !(s.step || fresh);
     this.buttons.reset.disabled = this.busy || !s.reset;

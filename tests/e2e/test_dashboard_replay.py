@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-from playwright.sync_api import expect
+from playwright.sync_api import Request, expect
 
 from backend.logs.datasets import REPO_ROOT
 
@@ -104,3 +104,42 @@ def test_an_unreadable_log_is_refused_with_its_line_number(
     assert dashboard.hook("sessionId") is None
     sessions_after = dashboard.page.evaluate("fetch('/api/sessions').then(r => r.json())")
     assert len(sessions_after) == len(sessions_before)  # nothing was created
+
+
+def test_a_finished_replay_runs_again_and_a_picked_world_starts_a_simulator_run(
+    dashboard: Dashboard, tmp_path: Path
+) -> None:
+    """Start after a replay replays the same log (the wall prior left to the server unless the
+    box was set); picking a world then makes Start a simulator run."""
+    log = record_labyrinth_log(tmp_path / "run.jsonl", steps=15)
+    page = dashboard.page
+    created: list[dict[str, object]] = []
+
+    def on_request(request: Request) -> None:
+        if request.method == "POST" and request.url.endswith("/api/sessions"):
+            created.append(request.post_data_json)
+
+    page.on("request", on_request)
+    dashboard.configure(max_steps=15, particles=10)
+    replay(dashboard, log)
+    dashboard.wait_for("h.state === 'finished'", timeout_ms=60_000)
+    first = dashboard.hook("sessionId")
+    assert created[0]["source"] == "log" and "rectilinear_walls" not in created[0]
+
+    start = page.get_by_test_id("start")
+    expect(start).to_have_text("Replay again")
+    start.click()
+    dashboard.wait_for(f"h.sessionId !== '{first}' && h.state === 'finished'", timeout_ms=60_000)
+    assert created[1]["source"] == "log" and created[1]["log_id"] == created[0]["log_id"]
+    second = dashboard.hook("sessionId")
+
+    page.get_by_test_id("square-walls").uncheck()  # set by hand: now it is sent
+    start.click()
+    dashboard.wait_for(f"h.sessionId !== '{second}' && h.state === 'finished'", timeout_ms=60_000)
+    assert created[2]["rectilinear_walls"] is False
+
+    dashboard.select_world("arena")
+    expect(start).to_have_text("Start")
+    start.click()
+    dashboard.wait_for("h.state === 'running' || h.state === 'finished'", timeout_ms=30_000)
+    assert created[3]["source"] == "sim" and created[3]["world_id"] == "arena"
