@@ -2,7 +2,8 @@
  * Entry point of the dashboard: wires the page's elements to their modules.
  *
  * Debug hook (read-only, for the end-to-end tests and for curious users in the console):
- * `window.__ev3slam` has getters `sessionId`, `state`, `step`, `pose` (best particle, map frame),
+ * `window.__ev3slam` has getters `sessionId`, `shownWorld` (the world drawn under the map),
+ * `state`, `step`, `pose` (best particle, map frame),
  * `truth`, `tileCount`, `occupiedCells`, `framesReceived`, `framesApplied`, `framesDrawn`,
  * `drawMs`, `connection` (the WebSocket state: idle, connecting, connected, waiting, closed),
  * `goal` (the last go-to goal: x, y, status, detail, remaining_m), `goalPathPoints` (points of
@@ -221,8 +222,8 @@ class Dashboard {
         );
       }
     });
+    const match = /session=([0-9a-f]+)/.exec(window.location.hash); // before a world is picked
     await this.worlds.load();
-    const match = /session=([0-9a-f]+)/.exec(window.location.hash);
     if (match?.[1]) {
       try {
         const info = await this.api.getSession(match[1]);
@@ -231,7 +232,8 @@ class Dashboard {
           if (world) this.worlds.select(world);
         }
         this.attach(info);
-      } catch {
+      } catch (error) {
+        console.warn("the session in the link cannot be shown:", error);
         window.history.replaceState(null, "", window.location.pathname + window.location.search);
       }
     }
@@ -470,6 +472,7 @@ class Dashboard {
       speed: Number(info.settings.speed ?? 0),
       rectilinear_walls: info.settings.rectilinear_walls !== false,
     };
+    this.showSpeed(this.settings.speed);
     this.model.reset(info.id);
     this.renderer.view.userMoved = false;
     window.history.replaceState(null, "", `#session=${info.id}`);
@@ -484,6 +487,16 @@ class Dashboard {
     if (this.settings.source === "ev3" && info.live) this.ev3.follow(info.id);
   }
 
+  /** The Run panel shows the speed the shown session runs at (after a reload too). */
+  private showSpeed(speed: number): void {
+    const field = this.fields.speed;
+    const value = String(speed);
+    if (![...field.options].some((option) => option.value === value)) {
+      field.add(new Option(`${speed}×`, value));
+    }
+    field.value = value;
+  }
+
   private detach(): void {
     if (this.settings?.source === "ev3") this.ev3.follow(null);
     this.stream?.close();
@@ -496,6 +509,9 @@ class Dashboard {
     if (this.pollTimer !== null) window.clearTimeout(this.pollTimer);
     this.pollTimer = null;
     this.awaitingFinalMap = false;
+    if (window.location.hash.startsWith("#session=")) {
+      window.history.replaceState(null, "", window.location.pathname + window.location.search);
+    }
   }
 
   private onFrame(frame: Frame): void {
@@ -594,6 +610,9 @@ class Dashboard {
     return Object.freeze({
       get sessionId() {
         return app.model.sessionId;
+      },
+      get shownWorld() {
+        return app.renderer.preview?.id ?? null;
       },
       get state() {
         return app.model.state;

@@ -61,11 +61,16 @@ export function describeGoal(goal: GoalReport | null | undefined): string {
   return goal.status;
 }
 
+/** Robot time in words: "12.3 s", "4 min 05 s", "16 h 33 min" (rounded before it is split,
+ * so 5999.6 s reads "1 h 40 min", never "99 min 60 s"). */
 export function formatDuration(seconds: number): string {
-  if (seconds < 60) return `${seconds.toFixed(1)} s`;
-  const minutes = Math.floor(seconds / 60);
-  const rest = Math.round(seconds - 60 * minutes);
-  return `${minutes} min ${String(rest).padStart(2, "0")} s`;
+  if (seconds < 59.95) return `${seconds.toFixed(1)} s`;
+  const whole = Math.round(seconds);
+  if (whole < 3600) {
+    return `${Math.floor(whole / 60)} min ${String(whole % 60).padStart(2, "0")} s`;
+  }
+  const minutes = Math.round(seconds / 60);
+  return `${Math.floor(minutes / 60)} h ${String(minutes % 60).padStart(2, "0")} min`;
 }
 
 export function showStats(root: Document, text: StatsText): void {
