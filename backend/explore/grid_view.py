@@ -111,15 +111,48 @@ def exploration_view(
     keeps it up to date scan by scan). This function is the full computation, the
     reference for the incremental one.
     """
+    return view_stages(
+        grid,
+        map_classes(grid),
+        grid.log_odds > 0.0,
+        cell_m=cell_m,
+        wall_close_cells=wall_close_cells,
+        max_hole_cells=max_hole_cells,
+        max_wall_distance_m=max_wall_distance_m,
+    ).view
+
+
+@dataclass(frozen=True)
+class ViewStages:
+    """The view and the layers it was made from, which ``view_updates`` keeps to redo only
+    the windows where the map changed."""
+
+    view: CellGrid
+    factor: int  # map cells per view cell, along each axis
+    wall: np.ndarray  # per view cell: wall evidence in its map cells
+    closed: np.ndarray  # per view cell: an unknown gap between walls, closed
+    fine_walls: np.ndarray  # per map cell: what the wall distances are measured from
+
+
+def view_stages(
+    grid: OccupancyGrid,
+    fine_classes: np.ndarray,
+    hits: np.ndarray,
+    *,
+    cell_m: float,
+    wall_close_cells: int,
+    max_hole_cells: int,
+    max_wall_distance_m: float | None,
+) -> ViewStages:
+    """:func:`exploration_view` from the map's classes and hit mask, with its stages."""
     factor = block_factor(cell_m, grid.resolution_m)
-    classes_blocks, hits_blocks = fine_blocks(map_classes(grid), grid.log_odds > 0.0, factor)
+    classes_blocks, hits_blocks = fine_blocks(fine_classes, hits, factor)
     wall, free_share = block_evidence(classes_blocks, hits_blocks)
     classes, closed = coarse_classes(wall, free_share, wall_close_cells, max_hole_cells)
-    fine_distance_m = fine_wall_distance_m(
-        fine_walls(hits_blocks, wall, closed), grid.resolution_m, max_wall_distance_m
-    )
+    walls = fine_walls(hits_blocks, wall, closed)
+    fine_distance_m = fine_wall_distance_m(walls, grid.resolution_m, max_wall_distance_m)
     wall_distance_m, centre_wall_distance_m = block_wall_distances_m(fine_distance_m, factor)
-    return CellGrid(
+    view = CellGrid(
         classes,
         grid.origin_xy_m,
         grid.resolution_m * factor,
@@ -129,6 +162,7 @@ def exploration_view(
         fine_wall_distance_m=fine_distance_m,
         fine_resolution_m=grid.resolution_m,
     )
+    return ViewStages(view, factor, wall, closed, walls)
 
 
 # The stages of the view, each local, so that ``view_updates`` can run them on a window.

@@ -25,13 +25,13 @@ from backend.explore.grid_view import (
     UNKNOWN,
     CellGrid,
     block_evidence,
-    block_factor,
     block_wall_distances_m,
     coarse_classes,
     fine_blocks,
     fine_wall_distance_m,
     fine_walls,
     map_classes,
+    view_stages,
 )
 from backend.explore.path_planning import DEFAULT_WALL_COST_RANGE_M
 from backend.slam.grid_map import OccupancyGrid
@@ -151,32 +151,26 @@ class IncrementalView:
         """The view from scratch, as ``exploration_view`` makes it, keeping its stages."""
         s = self._settings
         assert s is not None
-        f = block_factor(s.cell_m, grid.resolution_m)
-        self._factor = f
+        stages = view_stages(
+            grid,
+            fine_classes,
+            hits,
+            cell_m=s.cell_m,
+            wall_close_cells=s.wall_close_cells,
+            max_hole_cells=s.max_hole_cells,
+            max_wall_distance_m=s.max_wall_distance_m,
+        )
+        f = self._factor = stages.factor
         self._pad_top = -grid.shape[0] % f
         self._fine_classes, self._hits = fine_classes, hits
-        classes_blocks, hits_blocks = fine_blocks(fine_classes, hits, f)
-        self._wall, free_share = block_evidence(classes_blocks, hits_blocks)
-        classes, self._closed = coarse_classes(
-            self._wall, free_share, s.wall_close_cells, s.max_hole_cells
-        )
-        self._walls = fine_walls(hits_blocks, self._wall, self._closed)
-        fine_m = fine_wall_distance_m(self._walls, grid.resolution_m, s.max_wall_distance_m)
-        wall_m, centre_m = block_wall_distances_m(fine_m, f)
+        self._wall, self._closed, self._walls = stages.wall, stages.closed, stages.fine_walls
         # In blocks: a fine wall changes capped distances only this close to it (the cap,
         # the diagonal taken off, a cell for rounding).
         edt_cells = math.ceil(s.max_wall_distance_m / grid.resolution_m + math.sqrt(2.0)) + 1
         self._edt_blocks = -(-edt_cells // f)
-        self._view = CellGrid(
-            classes,
-            grid.origin_xy_m,
-            grid.resolution_m * f,
-            free_share,
-            wall_distance_m=wall_m,
-            centre_wall_distance_m=centre_m,
-            fine_wall_distance_m=fine_m,
-            fine_resolution_m=grid.resolution_m,
-        )
+        self._view = stages.view
+        fine_m = stages.view.fine_wall_distance_m
+        assert fine_m is not None
         self.stats = UpdateStats("full", fine_classes.size, fine_m.size)
         return self._view
 

@@ -4,7 +4,6 @@ once space is free again the server takes uploads again."""
 
 from __future__ import annotations
 
-import io
 import os
 import subprocess
 import time
@@ -13,13 +12,13 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from PIL import Image
 
 from backend.cli import main as cli
 from backend.service import disk_space
 from backend.service.app import create_app
 from backend.service.config import ServiceSettings
 from backend.service.disk_space import RESERVE_FILE
+from tests.support.maps import room_png
 
 SERVER = "http://127.0.0.1"
 DISK_BYTES = 32 * 1024 * 1024
@@ -44,14 +43,6 @@ def small_disk(tmp_path: Path) -> Iterator[Path]:
         yield mount_point
     finally:
         subprocess.run(["umount", "-l", str(mount_point)], check=False)
-
-
-def room_png(side_px: int = 300) -> bytes:
-    image = Image.new("L", (side_px, side_px), 0)
-    image.paste(255, (3, 3, side_px - 3, side_px - 3))
-    buffer = io.BytesIO()
-    image.save(buffer, "PNG")
-    return buffer.getvalue()
 
 
 def fill(disk: Path, leave_bytes: int) -> Path:
@@ -80,7 +71,7 @@ def test_a_full_disk_refuses_uploads_in_words_and_deletes_still_work(
         sessions = [c.post("/api/sessions", json=body).json()["id"] for _ in range(3)]
         filler = fill(small_disk, leave_bytes=0)
 
-        image = room_png()
+        image = room_png(300, 300, wall_px=3)
         reply = c.post("/api/worlds", files={"image": ("big.png", image, "image/png")})
         assert reply.status_code == 507 and "disk" in reply.json()["detail"]
         assert list((data_dir / "worlds").iterdir()) == []  # no partial file

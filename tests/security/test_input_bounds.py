@@ -4,20 +4,19 @@ seeds, deeply nested or oversized WebSocket messages."""
 
 from __future__ import annotations
 
-import io
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from PIL import Image
 from starlette.testclient import WebSocketTestSession
 
 from backend.service.app import create_app
 from backend.service.config import ServiceSettings
 from backend.service.frames import MAX_CLIENT_MESSAGE_CHARS, Frame, decode_frame
 from backend.sim.world import WorldError, load_world, world_from_image
+from tests.support.maps import room_png
 
 SERVER = "http://127.0.0.1"
 
@@ -27,15 +26,6 @@ def client(tmp_path: Path) -> Iterator[TestClient]:
     app = create_app(tmp_path / "data", tmp_path / "none")
     with TestClient(app, base_url=SERVER, raise_server_exceptions=False) as c:
         yield c
-
-
-def boxed_png(width: int = 120, height: int = 90) -> bytes:
-    """A room: a one-pixel wall around white floor."""
-    image = Image.new("L", (width, height), 0)
-    image.paste(255, (1, 1, width - 1, height - 1))
-    buffer = io.BytesIO()
-    image.save(buffer, "PNG")
-    return buffer.getvalue()
 
 
 def session(client: TestClient) -> str:
@@ -52,7 +42,7 @@ def receive(ws: WebSocketTestSession) -> Frame:
 def test_an_absurd_resolution_is_refused_naming_the_range(
     client: TestClient, resolution: str
 ) -> None:
-    files = {"image": ("room.png", boxed_png(), "image/png")}
+    files = {"image": ("room.png", room_png(), "image/png")}
     reply = client.post("/api/worlds", files=files, data={"resolution": resolution})
     assert reply.status_code == 422
     assert "between 0.001 and 1 metres per pixel" in reply.json()["detail"]
@@ -62,14 +52,14 @@ def test_an_absurd_resolution_is_refused_naming_the_range(
 
 def test_a_far_origin_is_refused(tmp_path: Path) -> None:
     """The YAML of a world (bundled, or saved by the catalogue) passes the same check."""
-    (tmp_path / "room.png").write_bytes(boxed_png())
+    (tmp_path / "room.png").write_bytes(room_png())
     (tmp_path / "room.yaml").write_text(
         "image: room.png\nresolution: 0.01\norigin: [1.0e+300, 0.0, 0.0]\n"
     )
     with pytest.raises(WorldError, match="origin x must be a number of metres within"):
         load_world(tmp_path / "room.yaml")
     with pytest.raises(WorldError, match="origin y"):
-        world_from_image(boxed_png(), origin=(0.0, float("inf")))
+        world_from_image(room_png(), origin=(0.0, float("inf")))
 
 
 def test_speed_without_a_value_or_at_infinity_is_refused(client: TestClient) -> None:

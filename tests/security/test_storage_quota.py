@@ -4,29 +4,20 @@ worlds and logs can be deleted to make room; decoded worlds are cached up to a b
 
 from __future__ import annotations
 
-import io
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from PIL import Image
 
 from backend.service import worlds as worlds_module
 from backend.service.app import create_app
 from backend.service.config import ServiceSettings
 from backend.service.disk_space import RESERVE_FILE
 from backend.service.storage import StorageQuota
+from tests.support.maps import room_png
 
 SERVER = "http://127.0.0.1"
-
-
-def room_png(width: int = 120, height: int = 90) -> bytes:
-    image = Image.new("L", (width, height), 0)
-    image.paste(255, (1, 1, width - 1, height - 1))
-    buffer = io.BytesIO()
-    image.save(buffer, "PNG")
-    return buffer.getvalue()
 
 
 def client_with(tmp_path: Path, quota: StorageQuota) -> TestClient:

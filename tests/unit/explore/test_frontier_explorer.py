@@ -16,22 +16,9 @@ from backend.slam.grid_map import OccupancyGrid
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, relative
 from backend.slam.settings import SlamSettings
+from tests.support.maps import occupancy, room
 
-RES = 0.01
 STILL = Observation(t=0.0, odom=Pose(0.0, 0.0, 0.0), ranges_m=np.full(36, np.nan))
-
-
-def occupancy(classes: np.ndarray) -> OccupancyGrid:
-    """A SLAM map with these classes (1 cm, rows-down, origin at the lower-left corner)."""
-    log_odds = np.where(classes == OCCUPIED, 2.0, np.where(classes == FREE, -1.0, 0.0))
-    return OccupancyGrid(log_odds.astype(np.float32), (0.0, 0.0), RES, 1.2, -0.35)
-
-
-def room(width_m: float = 1.2, height_m: float = 0.8) -> np.ndarray:
-    classes = np.full((round(height_m / RES), round(width_m / RES)), FREE, dtype=np.int8)
-    classes[[0, -1], :] = OCCUPIED
-    classes[:, [0, -1]] = OCCUPIED
-    return classes
 
 
 def half_known_room() -> np.ndarray:

@@ -6,25 +6,12 @@ from scipy import ndimage
 
 from backend.explore.actions import Action, Move, Rotate
 from backend.explore.go_to import GoalStatus, GoTo
-from backend.explore.grid_view import FREE, OCCUPIED, UNKNOWN
+from backend.explore.grid_view import OCCUPIED, UNKNOWN
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.pose import Pose
+from tests.support.maps import RES, occupancy, room
 
-RES = 0.01
 RADIUS_M = 0.07
-
-
-def occupancy(classes: np.ndarray) -> OccupancyGrid:
-    """A SLAM map with these classes (1 cm, rows-down, origin at the lower-left corner)."""
-    log_odds = np.where(classes == OCCUPIED, 2.0, np.where(classes == FREE, -1.0, 0.0))
-    return OccupancyGrid(log_odds.astype(np.float32), (0.0, 0.0), RES, 1.2, -0.35)
-
-
-def room(width_m: float = 1.2, height_m: float = 0.8) -> np.ndarray:
-    classes = np.full((round(height_m / RES), round(width_m / RES)), FREE, dtype=np.int8)
-    classes[[0, -1], :] = OCCUPIED
-    classes[:, [0, -1]] = OCCUPIED
-    return classes
 
 
 def room_with_a_wall() -> np.ndarray:
