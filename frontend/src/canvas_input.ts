@@ -1,7 +1,7 @@
 /**
  * Mouse and touch on the map: wheel zooms at the cursor, dragging pans, the cursor's world
- * coordinates; a tap (a press that barely moves) with the "Go to" tool on, or a shift+click,
- * picks a point of the map frame.
+ * coordinates; a tap (a press that barely moves) with a tool on ("Go to", "Measure"), or a
+ * shift+click, picks a point of the map frame.
  */
 
 import type { Renderer } from "./renderer";
@@ -16,10 +16,10 @@ export function isTap(down: Point, up: Point, slopPx = TAP_SLOP_PX): boolean {
 }
 
 export interface Picking {
-  /** Whether a plain tap picks a point (the "Go to" tool is on); shift+click always does. */
+  /** Whether a plain tap picks a point (a tool is on); shift+click always does. */
   active(): boolean;
-  /** The map-frame point picked. */
-  pick(point: Point): void;
+  /** The map-frame point picked; `shift`: picked with shift held (a go-to without the tool). */
+  pick(point: Point, shift: boolean): void;
 }
 
 export function attachCanvasInput(renderer: Renderer, coords: HTMLElement, picking: Picking | null = null): void {
@@ -71,7 +71,7 @@ export function attachCanvasInput(renderer: Renderer, coords: HTMLElement, picki
         view.panBy(press.down.x - press.x, press.down.y - press.y);
         renderer.invalidate();
       }
-      picking.pick(renderer.screenToMap(press.down));
+      picking.pick(renderer.screenToMap(press.down), press.shift && !picking.active());
     }
   });
   canvas.addEventListener("pointercancel", end);

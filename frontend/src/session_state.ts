@@ -17,6 +17,15 @@ export type SessionState = (typeof SESSION_STATES)[number];
  */
 export type ShownState = SessionState | "none" | "connecting";
 
+/**
+ * The state the page acts on: the stream's once its first frame has come (it is newer), the REST
+ * record's before that, "none" when no session is shown. Every module asks this one function.
+ */
+export function effectiveState(record: SessionState | null, stream: ShownState): ShownState {
+  if (record === null) return "none";
+  return stream === "connecting" || stream === "none" ? record : stream;
+}
+
 /** Whether a value read from the server is one of its states (the wire is not trusted). */
 export function isSessionState(value: unknown): value is SessionState {
   return (SESSION_STATES as readonly unknown[]).includes(value);
