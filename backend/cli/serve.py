@@ -62,6 +62,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"(default: {quota.max_data_bytes / 1024**3:g})",
     )
     parser.add_argument(
+        "--idle-pause-s",
+        type=float,
+        default=DEFAULTS.idle_pause_s,
+        metavar="SECONDS",
+        help="a running session that no browser has watched for this long pauses by itself "
+        f"(an EV3's motors stop); 0: never (default: {DEFAULTS.idle_pause_s:g})",
+    )
+    parser.add_argument(
         "--token",
         help="the token that signs in (at least 16 characters; default: the one kept in "
         "DATA_DIR/token, made on first start)",
@@ -144,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
                 max_data_bytes=int(args.max_data_gb * 1024**3),
             ),
             ev3_networks=ev3_networks(args.ev3_networks),
+            idle_pause_s=args.idle_pause_s,
         )
     except ValueError as error:
         print(f"error: {error}")

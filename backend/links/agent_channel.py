@@ -53,15 +53,28 @@ SocketAddress = tuple[socket.AddressFamily, tuple[Any, ...]]
 """A resolved address to connect to: its family and the sockaddr, as getaddrinfo gives them."""
 
 
-class AuthenticationError(LinkError):
-    """The agent refused us (wrong token, other protocol version): retrying will not help.
+class AgentRefusedError(LinkError):
+    """An agent answered the hello with an error (docs/ev3_protocol.md, "Errors").
 
-    ``code`` is the agent's error code (``bad_token``, ...), ``detail`` its message."""
+    ``code`` is the agent's error code (``bad_token``, ``busy``, ``throttled``, ...),
+    ``detail`` its message. Those the subclasses name are final for the first connection;
+    the others (``throttled``, ``timeout``) are tried again until the connect timeout."""
 
     def __init__(self, text: str, code: str, detail: str) -> None:
         super().__init__(text)
         self.code = code
         self.detail = detail
+
+
+class AuthenticationError(AgentRefusedError):
+    """The agent refused us (wrong token, other protocol version): retrying will not help."""
+
+
+class AgentBusyError(AgentRefusedError):
+    """Another controller is connected to the agent (one at a time): it must let go first.
+
+    The first connection gives up at once (what holds the agent will not let go within a
+    connect timeout); a reconnect tries again with its backoff."""
 
 
 class AgentUnreachableError(LinkError):
@@ -73,8 +86,22 @@ class AgentUnreachableError(LinkError):
     """
 
 
+OTHER_AGENT_VERSION = (
+    "it is an ev3_agent of another version: run the one that comes with this server"
+)
+"""What to do about a welcome that lacks what this server needs."""
+
+
 class IncompatibleAgentError(LinkError):
-    """The agent answered, but its welcome lacks what this server needs: retrying will not help."""
+    """The agent answered, but its welcome lacks what this server needs: retrying will not help.
+
+    ``problem`` is what is wrong, of the agent ("welcome lacks robot"), ``remedy`` what to do;
+    the message says both, the agent named."""
+
+    def __init__(self, problem: str, remedy: str = OTHER_AGENT_VERSION) -> None:
+        super().__init__(f"the EV3 agent's {problem}; {remedy}")
+        self.problem = problem
+        self.remedy = remedy
 
 
 class LineTooLongError(LinkError):
@@ -168,11 +195,13 @@ class AgentChannel(Generic[Context]):
             threading.Thread(target=loop, name=name, daemon=True).start()
 
     def close(self) -> None:
-        """Hang up; requests waiting for a reply raise LinkError."""
+        """Hang up for good: requests waiting for a reply raise LinkError, nothing reconnects,
+        and the agent is free for another controller as soon as it sees the line close."""
         with self._cond:
             self._closed = True
             sock, self._sock = self._sock, None
             self._connected = False
+            self.last_error = None  # let go on purpose: nothing is wrong with the line
             self._cond.notify_all()
         if sock is not None:
             _close_socket(sock)
@@ -243,18 +272,26 @@ class AgentChannel(Generic[Context]):
         the failure took does not tell a refused port (at once) from a silent one either."""
         deadline = time.monotonic() + timeout_s
         delay_s = self.timing.backoff_initial_s
+        refusal: AgentRefusedError | None = None  # an agent answered: it says what is wrong
         while True:
             try:
                 self._connect_once(deadline - time.monotonic())
                 return
-            except (AuthenticationError, IncompatibleAgentError):
+            except (AuthenticationError, AgentBusyError, IncompatibleAgentError) as error:
+                self.last_error = str(error)
                 raise
+            except AgentRefusedError as error:
+                self.last_error = str(error)
+                failure: LinkError = error
+                refusal = error
             except LinkError as error:
                 self.last_error = str(error)
                 failure = error
             remaining_s = deadline - time.monotonic()
             if remaining_s <= delay_s:
                 time.sleep(max(remaining_s, 0.0))
+                if refusal is not None:  # not the attempt the deadline cut short after it
+                    raise refusal
                 if isinstance(failure, AgentUnreachableError):
                     raise AgentUnreachableError(
                         f"cannot reach an EV3 agent at {self.host}:{self.port}: {failure}"
@@ -308,11 +345,12 @@ class AgentChannel(Generic[Context]):
         if welcome.get("type") == "error":
             _close_socket(sock)
             code, detail = str(welcome.get("code")), str(welcome.get("message"))
-            text = f"EV3 agent refused the connection: {code}: {detail}"
+            text = f"the EV3 agent refused the connection: {code}: {detail}"
             if code in ("bad_token", "version_mismatch", "not_authenticated"):
-                self.last_error = text
                 raise AuthenticationError(text, code, detail)
-            raise LinkError(text)
+            if code == "busy":
+                raise AgentBusyError(text, code, detail)
+            raise AgentRefusedError(text, code, detail)
         if welcome.get("type") != "welcome":
             _close_socket(sock)
             raise AgentUnreachableError(
@@ -552,15 +590,11 @@ def _check_welcome(welcome: dict[str, Any]) -> None:
     """IncompatibleAgentError unless the welcome has what the channel relies on."""
     missing = [name for name in WELCOME_FIELDS if name not in welcome]
     if missing:
-        raise IncompatibleAgentError(
-            f"the EV3 agent's welcome lacks {', '.join(missing)} (an ev3_agent of another version?)"
-        )
+        raise IncompatibleAgentError(f"welcome lacks {', '.join(missing)}")
     for name in ("last_seq", "oldest_aseq"):
         value = welcome.get(name, 0)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise IncompatibleAgentError(
-                f"the EV3 agent's welcome has {name} = {value!r}, not a count"
-            )
+            raise IncompatibleAgentError(f"welcome has {name} = {value!r}, not a count")
 
 
 def _close_socket(sock: socket.socket) -> None:

@@ -71,11 +71,13 @@ class RobotLink(Protocol):
         ...
 
     def stop(self) -> None:
-        """Stop the motors now."""
+        """Stop the motors now. May be called from another thread while a command runs: a
+        real robot cuts that command short (it returns), the simulator has nothing to stop."""
         ...
 
     def close(self) -> None:
-        """Release the robot; the link is unusable afterwards."""
+        """Release the robot for good (motors stopped, nothing reconnects); the link is
+        unusable afterwards, and a command waiting on it raises LinkError."""
         ...
 
 

@@ -30,7 +30,9 @@ from backend.ev3.sensors import (
 from backend.links.agent_channel import (
     DEFAULT_AGENT_PORT,
     PROTOCOL_VERSION,
+    AgentBusyError,
     AgentChannel,
+    AgentRefusedError,
     AgentUnreachableError,
     AuthenticationError,
     ChannelTiming,
@@ -46,6 +48,8 @@ from backend.slam.pose import Pose
 __all__ = [
     "DEFAULT_AGENT_PORT",
     "PROTOCOL_VERSION",
+    "AgentBusyError",
+    "AgentRefusedError",
     "AgentUnreachableError",
     "AuthenticationError",
     "ChannelTiming",
@@ -210,6 +214,8 @@ class EV3Link:
         return self.last_status
 
     def close(self) -> None:
+        """Stop the motors and hang up for good: no reconnect, and the agent is free for
+        another controller at once."""
         if self.channel.closed:
             return
         self.stop()
@@ -324,14 +330,10 @@ def _calibration(welcome: dict[str, Any]) -> tuple[RobotGeometry, SensorGeometry
     which would answer 500) when the agent sends less than this server needs."""
     robot = welcome.get("robot")
     if not isinstance(robot, dict):
-        raise IncompatibleAgentError(
-            "the EV3 agent's welcome lacks robot (its calibration): an ev3_agent of another version?"
-        )
+        raise IncompatibleAgentError("welcome lacks robot (its calibration)")
     missing = [f"robot.{name}" for name in ROBOT_FIELDS if name not in robot]
     if missing:
-        raise IncompatibleAgentError(
-            f"the EV3 agent's welcome lacks {', '.join(missing)}: an ev3_agent of another version?"
-        )
+        raise IncompatibleAgentError(f"welcome lacks {', '.join(missing)}")
     try:
         geometry = RobotGeometry(
             wheel_diameter_m=float(robot["wheel_diameter_m"]),
@@ -348,7 +350,8 @@ def _calibration(welcome: dict[str, Any]) -> tuple[RobotGeometry, SensorGeometry
         sensor = ev3_sensor_geometry(str(robot["sensor"]), angles)
     except (TypeError, ValueError, OverflowError) as error:
         raise IncompatibleAgentError(
-            f"the EV3 agent's robot calibration cannot be used: {error}"
+            f"robot calibration is wrong ({error})",
+            "correct the robot settings in the agent's configuration (ev3_agent/README.md)",
         ) from None
     return geometry, sensor
 

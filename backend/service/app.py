@@ -17,6 +17,7 @@ from backend.service.access import AccessGuard, AccessPolicy
 from backend.service.body_limits import BodyLimit, BodyLimits
 from backend.service.config import ServiceSettings
 from backend.service.errors import ServiceError
+from backend.service.routes_history import router as history_router
 from backend.service.routes_sessions import router as sessions_router
 from backend.service.routes_worlds import router as worlds_router
 from backend.service.session_manager import SessionManager
@@ -110,6 +111,7 @@ def create_app(
         return {"status": "ok", "version": backend.__version__}
 
     app.include_router(worlds_router)
+    app.include_router(history_router)  # before the sessions' /sessions/{id}/{file_name}
     app.include_router(sessions_router)
     app.include_router(websocket_router)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from backend.service.robot_targets import DEFAULT_EV3_NETWORKS, parse_networks
@@ -30,6 +31,9 @@ class ServiceSettings:
     storage_quota: StorageQuota = field(default_factory=StorageQuota)  # what is kept on disk
     ev3_networks: tuple[str, ...] = DEFAULT_EV3_NETWORKS  # CIDRs EV3 sessions may connect into
     ev3_connect_timeout_s: float = 5.0  # an agent's answer; every failed connect takes this long
+    # A running session that no WebSocket viewer has watched for this long (since it started
+    # or its last viewer left) pauses by itself, an EV3's motors stopped; 0: never.
+    idle_pause_s: float = 600.0
 
     def __post_init__(self) -> None:
         if (
@@ -46,3 +50,7 @@ class ServiceSettings:
         parse_networks(self.ev3_networks)  # ValueError naming --ev3-networks
         if not self.ev3_connect_timeout_s > 0:
             raise ValueError("the EV3 connect timeout must be positive")
+        if not (math.isfinite(self.idle_pause_s) and self.idle_pause_s >= 0):
+            raise ValueError(
+                "the idle pause (--idle-pause-s) is a number of seconds >= 0 (0: never pause)"
+            )

@@ -9,6 +9,10 @@ The trajectory is the best particle's path, which changes behind the robot when
 another particle becomes the best. Each row remembers the update that last wrote
 it; a viewer is sent every row from the first one written since its cursor
 (rows are rewritten as a tail, so those versions never decrease along the path).
+
+It also keeps the run's figures step by step (:class:`StatsHistory`, for the plots and the
+time slider): the status it is given after an engine update, and each one until the next
+update, are that step's row.
 """
 
 from __future__ import annotations
@@ -20,10 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from backend.service.stats_history import StatsHistory, columns_of
 from backend.slam.engine import SlamEstimate
 from backend.slam.live_map import ChangedTile
 
 UNKNOWN_CELL = 255
+POSE_DECIMALS = 4  # the history's poses: 0.1 mm, 0.0001 rad
 
 
 @dataclass(frozen=True)
@@ -93,6 +99,7 @@ class LiveView:
         self._goal_path: np.ndarray | None = None
         self._state = "created"
         self._stats: dict[str, Any] = {}
+        self.history = StatsHistory()  # this run's figures, step by step
 
     # ----------------------------------------------------------- the session's side
 
@@ -159,7 +166,13 @@ class LiveView:
             self._seq += 1
 
     def set_status(self, state: str, stats: dict[str, Any]) -> None:
+        """The session's state and figures, which are also the newest step's row of the
+        history (until the next update, each status replaces it)."""
         with self._lock:
+            latest = self._latest
+            if latest is not None:
+                truth = latest.truth_map
+                self.history.record(latest.step, stats, truth[:2] if truth is not None else None)
             if state != self._state or stats != self._stats:
                 self._state = state
                 self._stats = dict(stats)
@@ -173,6 +186,24 @@ class LiveView:
     def known_area_m2(self) -> float:
         with self._lock:
             return sum(self._known_cells.values()) * self.resolution_m**2
+
+    def history_columns(self, since: int | None = None) -> dict[str, Any]:
+        """The history's rows after step ``since`` as columns (``stats_history.columns_of``),
+        with ``pose``: the best path's pose at each row's step, as the path stands now."""
+        history = self.history
+        rows = history.rows(since)  # the history has a lock of its own: not the view's
+        with self._lock:  # the path's rows, between two updates
+            trajectory = self._trajectory
+            poses = [
+                trajectory[int(row[0])][1:] if int(row[0]) < len(trajectory) else None
+                for row in rows
+            ]
+        columns = columns_of(rows, history.stride, history.last_step)
+        columns["pose"] = [
+            None if pose is None else [round(value, POSE_DECIMALS) for value in pose]
+            for pose in poses
+        ]
+        return columns
 
     def tiles(self) -> dict[tuple[int, int], np.ndarray]:
         """Current cells of every tile, by (tx, ty): what a viewer should have rebuilt."""

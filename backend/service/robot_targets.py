@@ -12,7 +12,8 @@ the agent's token. Unchecked, that makes the web API a probe of the server's net
   resolves the name again: a second answer could point elsewhere (DNS rebinding).
 - Whatever goes wrong before an agent answers (refused, timed out, reset, a foreign
   banner, not JSON, closed during the handshake) reads the same to the client; the detail
-  goes to the server log.
+  goes to the server log. What an agent answers (a wrong token, busy with another
+  controller, another version) is said in one sentence each, with what to do.
 - Connection attempts to one host run one at a time (another answers 429), and after the
   n-th wrong token in a row for a host the answer waits min(0.5 s * 2**(n-1), 8 s): one
   guess per 8 s however many requests are sent, while a right token after a typo still
@@ -33,7 +34,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from backend.links.base import LinkError
-from backend.links.ev3_link import AgentUnreachableError, AuthenticationError, SocketAddress
+from backend.links.ev3_link import (
+    AgentBusyError,
+    AgentRefusedError,
+    AgentUnreachableError,
+    AuthenticationError,
+    IncompatibleAgentError,
+    SocketAddress,
+)
 from backend.service.errors import ServiceError
 
 log = logging.getLogger(__name__)
@@ -80,6 +88,53 @@ def unreachable_text(host: str, port: int) -> str:
     return (
         f"cannot reach an EV3 agent at {host}:{port} (is ev3_agent.py running there, and are "
         "the address and port right?)"
+    )
+
+
+def busy_text(host: str, port: int, holder: str | None = None) -> str:
+    """The answer when the agent has another controller; ``holder``: the session of this
+    server that holds it, when one does."""
+    if holder is not None:
+        return (
+            f"the EV3 agent at {host}:{port} is busy: session {holder} of this server is "
+            "connected to it; stop or delete that session, then connect again"
+        )
+    return (
+        f"the EV3 agent at {host}:{port} is busy with another controller (another server, or "
+        "a program on the brick); stop that one, then connect again"
+    )
+
+
+def wrong_token_text(host: str, port: int, delay_s: float) -> str:
+    """The answer to a wrong token, with the wait the brake put before it."""
+    return (
+        f"the EV3 agent at {host}:{port} refused the token; enter the one the agent was "
+        f"started with (its --token or EV3_AGENT_TOKEN), and mind that wrong tokens for {host} "
+        f"are answered ever more slowly (this one after {delay_s:g} s)"
+    )
+
+
+def refused_text(host: str, port: int, error: AgentRefusedError) -> str:
+    """The answer to the agent's other refusals of the hello, each in its own words."""
+    where = f"{host}:{port}"
+    if error.code == "version_mismatch":
+        return (
+            f"the EV3 agent at {where} speaks another protocol version ({error.detail}); run "
+            "the ev3_agent that comes with this server"
+        )
+    if error.code == "throttled":
+        return (
+            f"the EV3 agent at {where} is slowing down wrong tokens and turned this attempt "
+            "away; wait a few seconds, then connect again with the right token"
+        )
+    if error.code == "timeout":
+        return (
+            f"the EV3 agent at {where} did not get the hello in time; check the network to "
+            "the brick, then connect again"
+        )
+    return (
+        f"the EV3 agent at {where} refused the connection ({error.code}: {error.detail}); "
+        "check its log on the brick"
     )
 
 
@@ -160,11 +215,15 @@ class RobotTargets:
         )
 
     @contextmanager
-    def connecting(self, target: RobotTarget) -> Iterator[None]:
+    def connecting(
+        self, target: RobotTarget, holder: Callable[[], str | None] = lambda: None
+    ) -> Iterator[None]:
         """Around opening the link to ``target``: one attempt per host at a time, wrong
         tokens answered ever more slowly, and the link's errors as the client should see
-        them (ServiceError 502; 429 while another attempt on the host runs)."""
-        where = f"{target.host}:{target.port}"
+        them, one sentence each that names the cause and what to do (ServiceError 502; 429
+        while another attempt on the host runs). ``holder()``: the id of a session of this
+        server connected to the target, named when the agent is busy."""
+        host, port = target.host, target.port
         self.brake.enter(target.ips, target.host)
         accepted = False
         try:
@@ -172,22 +231,27 @@ class RobotTargets:
             accepted = True
         except AuthenticationError as error:
             if error.code != "bad_token":
-                raise ServiceError(
-                    502,
-                    f"the EV3 agent at {where} refused the connection: {error.code}: {error.detail}",
-                ) from None
+                raise ServiceError(502, refused_text(host, port, error)) from None
             delay_s = self.brake.wrong_token(target.ips)
+            raise ServiceError(502, wrong_token_text(host, port, delay_s)) from None
+        except AgentBusyError:
+            raise ServiceError(502, busy_text(host, port, holder())) from None
+        except AgentRefusedError as error:
+            raise ServiceError(502, refused_text(host, port, error)) from None
+        except IncompatibleAgentError as error:
             raise ServiceError(
                 502,
-                f"the EV3 agent at {where} refused the connection: wrong token ({error.detail}); "
-                f"wrong tokens for {target.host} are answered ever more slowly, this one after "
-                f"{delay_s:g} s",
+                f"the EV3 agent at {host}:{port} cannot be used: its {error.problem}; "
+                f"{error.remedy}",
             ) from None
         except AgentUnreachableError as error:
             log.warning("EV3 session not opened: %s", error)  # the detail, for the operator only
-            raise ServiceError(502, unreachable_text(target.host, target.port)) from None
+            raise ServiceError(502, unreachable_text(host, port)) from None
         except LinkError as error:
-            raise ServiceError(502, f"the EV3 agent at {where} cannot be used: {error}") from None
+            log.warning("EV3 session not opened: %s", error)
+            raise ServiceError(
+                502, f"the EV3 agent at {host}:{port} cannot be used ({error}); try again"
+            ) from None
         finally:
             self.brake.leave(target.ips, accepted=accepted)
 

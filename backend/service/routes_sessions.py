@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import zlib
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, File, HTTPException, UploadFile
-from fastapi.responses import FileResponse
+from fastapi import APIRouter, File, HTTPException, Query, Request, UploadFile
+from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
 from backend.links.ev3_link import DEFAULT_AGENT_PORT
 from backend.service.dependencies import Sessions
+from backend.service.errors import ServiceError
 from backend.service.routes_worlds import CreatedOut
 from backend.service.session import Session
 from backend.service.session_run import SessionConfig
@@ -28,6 +30,8 @@ from backend.slam.settings import SlamSettings
 router = APIRouter(prefix="/api", tags=["sessions"])
 
 DOWNLOADS = (*MAP_FILES, "log.jsonl", ZIP_FILE)
+THUMBNAIL_FILE = "thumbnail.png"
+BULK_DELETE_STATES = (SessionState.FINISHED, SessionState.FAILED)
 
 
 class SessionIn(BaseModel):
@@ -65,6 +69,11 @@ class SessionIn(BaseModel):
         0.0, ge=0.0, allow_inf_nan=False, description="real-time factor; 0 = as fast as possible"
     )
     autostart: bool = Field(False, description="start running at once (subject to the 429 limit)")
+    auto_resume: bool = Field(
+        True,
+        description="EV3 only: a session that went disconnected while running, its link "
+        "lost, runs on by itself once the link is back; false: it waits for start",
+    )
 
 
 class ControlIn(BaseModel):
@@ -86,14 +95,16 @@ class SessionOut(BaseModel):
     state: SessionState
     finish_reason: FinishReason | None = Field(
         description="why a finished session finished: explored (the policy is done), "
-        "step limit, stopped, log ended (a replay played its whole log); null otherwise"
+        "step limit, stopped, end of log (a replay played its whole log); null otherwise"
     )
     steps: int
     settings: dict[str, Any]
     stats: dict[str, Any] = Field(
         description="steps, scans_per_s, effective_sample_size, robot_time_s, known_area_m2, "
         "finish_reason, goal (the last go-to goal: x, y, status, detail, remaining_m; or null); "
-        "in the simulator also position_error_m (estimate vs. truth), coverage, bumps"
+        "in the simulator also position_error_m (estimate vs. truth), coverage, bumps; "
+        "for an EV3 link_connected, link_error; for teleop sessions teleop (pending, playing, "
+        "busy_s, last_s)"
     )
     error: str | None
     live: bool = Field(description="false for sessions restored from storage (download only)")
@@ -106,6 +117,19 @@ class SessionOut(BaseModel):
     updated: float
     websocket_url: str
     downloads: dict[str, str]
+    source: Literal["sim", "log", "ev3"] = Field(
+        description="what the session runs on: sim (the simulator), log (a replay), ev3"
+    )
+    viewers: int = Field(description="WebSocket viewers attached now (0 for stored sessions)")
+    reason: str | None = Field(
+        description="one line for the sessions panel: the finish reason of a finished session, "
+        "the error of a failed or disconnected one, why a paused one paused (the disk is full, "
+        "nobody watched it, it was restored) or null; else null"
+    )
+    thumbnail_url: str = Field(
+        description="a small PNG of the map (404 while a replay or an EV3 has none yet); its "
+        "query changes when the picture may have"
+    )
 
     @classmethod
     def of(cls, record: SessionRecord, session: Session | None) -> SessionOut:
@@ -115,7 +139,31 @@ class SessionOut(BaseModel):
             saving_map=session is not None and session.saving_map,
             websocket_url=f"/ws/sessions/{record.id}",
             downloads={name: f"/api/sessions/{record.id}/{name}" for name in DOWNLOADS},
+            source=record.source,
+            viewers=session.viewers if session is not None else 0,
+            reason=panel_reason(record),
+            thumbnail_url=f"/api/sessions/{record.id}/{THUMBNAIL_FILE}?v={_version(record)}",
         )
+
+
+class DeletedOut(BaseModel):
+    deleted: list[str] = Field(description="the ids of the sessions deleted, oldest first")
+
+
+def panel_reason(record: SessionRecord) -> str | None:
+    """The one line a sessions panel shows beside the state (see ``SessionOut.reason``)."""
+    if record.state is SessionState.FINISHED:
+        return str(record.finish_reason) if record.finish_reason is not None else record.error
+    if record.state in (SessionState.FAILED, SessionState.DISCONNECTED, SessionState.PAUSED):
+        return record.error
+    return None
+
+
+def _version(record: SessionRecord) -> str:
+    """A short tag of what a thumbnail shows: it changes with the steps, the snapshot and
+    the state, so that a browser fetches the picture again only when it may have changed."""
+    seen = f"{record.steps}:{record.snapshot_at}:{record.updated}:{record.state}"
+    return f"{zlib.crc32(seen.encode()):08x}"
 
 
 @router.post("/sessions", status_code=201, response_model=CreatedOut, responses={429: {}, 404: {}})
@@ -136,6 +184,7 @@ async def create_session(sessions: Sessions, body: SessionIn) -> CreatedOut:
         or ("log" if body.log_id is not None and body.world_id is None else "sim"),
         ev3_host=body.host if body.source == "ev3" else None,
         ev3_port=body.port if body.source == "ev3" else None,
+        auto_resume=body.auto_resume,
     )
     if body.autostart:
         sessions.check_room_to_start()  # before a session is made that could not run
@@ -173,6 +222,24 @@ async def control_session(sessions: Sessions, session_id: str, body: ControlIn) 
     return SessionOut.of(session.record(), session)
 
 
+@router.delete("/sessions", response_model=DeletedOut, responses={422: {}})
+async def delete_sessions(
+    sessions: Sessions,
+    state: Annotated[
+        str | None, Query(description="finished or failed: every session in that state goes")
+    ] = None,
+) -> DeletedOut:
+    """Delete every finished (or every failed) session with its files; active ones stay."""
+    if state not in BULK_DELETE_STATES:
+        given = "no state" if state is None else f"state={state!r}"
+        raise ServiceError(
+            422,
+            f"say which sessions to delete with state=finished or state=failed (got {given}); "
+            "sessions that can still run are never deleted in bulk",
+        )
+    return DeletedOut(deleted=list(await sessions.delete_in_state(SessionState(state))))
+
+
 @router.delete("/sessions/{session_id}", status_code=204)
 async def delete_session(sessions: Sessions, session_id: str) -> None:
     """Stop the session if it runs and delete it with its files."""
@@ -197,6 +264,22 @@ async def robot_status(sessions: Sessions, session_id: str) -> RobotOut:
     """EV3 sessions: connection, battery voltage and detected devices (asks the brick)."""
     status = await run_in_threadpool(sessions.robot_status, session_id)
     return RobotOut(**status)
+
+
+@router.get(
+    f"/sessions/{{session_id}}/{THUMBNAIL_FILE}",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}, 304: {}, 404: {}},
+)
+async def thumbnail(sessions: Sessions, session_id: str, request: Request) -> Response:
+    """A small PNG of the session's map (the longest side at most 160 px; grey unknown, white
+    free, black occupied): the live map, or the last snapshot's; before the first scan, a
+    simulated session's world. 404 while a replay or an EV3 session has no map yet."""
+    picture = await run_in_threadpool(sessions.thumbnail, session_id)
+    headers = {"ETag": picture.etag, "Cache-Control": "no-cache"}
+    if request.headers.get("if-none-match") == picture.etag:
+        return Response(status_code=304, headers=headers)
+    return Response(picture.png, media_type="image/png", headers=headers)
 
 
 @router.get("/sessions/{session_id}/{file_name}", response_class=FileResponse)

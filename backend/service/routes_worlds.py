@@ -1,4 +1,4 @@
-"""REST routes for worlds: list, upload (image + optional YAML or fields), details, image."""
+"""REST routes for worlds: list, upload (image + optional YAML and fields), details, image."""
 
 from __future__ import annotations
 
@@ -29,6 +29,10 @@ class WorldOut(BaseModel):
     start: tuple[float, float, float]
     image_url: str
     created: float | None
+    negate: bool  # how the walls were read from the image (uploads: the uploaded one)
+    occupied_thresh: float
+    free_thresh: float
+    mode: str
 
     @classmethod
     def of(cls, info: WorldInfo) -> WorldOut:
@@ -72,15 +76,41 @@ async def _read_limited(upload: UploadFile, limit: int, what: str) -> bytes:
 async def upload_world(
     worlds: Worlds,
     settings: Settings,
-    image: Annotated[UploadFile, File(description="PNG, PGM or JPG; dark pixels are walls")],
-    yaml: Annotated[UploadFile | None, File(description="ROS map_server YAML (optional)")] = None,
+    image: Annotated[
+        UploadFile, File(description="PNG, PGM or JPG; dark pixels are walls (light with negate)")
+    ],
+    yaml: Annotated[
+        UploadFile | None,
+        File(description="ROS map_server YAML (optional; its image: is ignored, `image` is used)"),
+    ] = None,
     name: Annotated[str | None, Form(description="display name (default: the file's)")] = None,
-    resolution: Annotated[float | None, Form(description="metres per pixel (0.01)")] = None,
+    resolution: Annotated[
+        float | None, Form(description="metres per pixel (the YAML's, else 0.01)")
+    ] = None,
+    origin_x: Annotated[
+        float | None, Form(description="x of the lower-left corner, metres (the YAML's, else 0)")
+    ] = None,
+    origin_y: Annotated[
+        float | None, Form(description="y of the lower-left corner, metres (the YAML's, else 0)")
+    ] = None,
     start_x: Annotated[float | None, Form(description="start x, metres, world frame")] = None,
     start_y: Annotated[float | None, Form(description="start y, metres, world frame")] = None,
     start_theta: Annotated[float | None, Form(description="start heading, radians")] = None,
+    negate: Annotated[
+        bool | None, Form(description="1/true: light pixels are walls (the YAML's, else 0)")
+    ] = None,
+    occupied_thresh: Annotated[
+        float | None, Form(description="occupied where occupancy > this (the YAML's, else 0.65)")
+    ] = None,
+    free_thresh: Annotated[
+        float | None,
+        Form(description="floor where occupancy < this, else wall (the YAML's, else 0.196)"),
+    ] = None,
 ) -> CreatedOut:
-    """Upload a maze image; without YAML or start fields the robot starts where it has most room."""
+    """Upload a maze image, with a map_server YAML or form fields or both (the fields win).
+
+    Occupancy p = (255 - v) / 255 (v / 255 with negate); the floor is where p < free_thresh,
+    every other pixel is wall. Without a start the robot starts where it has most room."""
     image_bytes = await _read_limited(image, settings.max_image_bytes, "image")
     yaml_bytes = None
     if yaml is not None:
@@ -91,7 +121,11 @@ async def upload_world(
         yaml_text=yaml_bytes,
         name=name or image.filename,
         resolution_m=resolution,
+        origin=(origin_x, origin_y),
         start=(start_x, start_y, start_theta),
+        negate=negate,
+        occupied_thresh=occupied_thresh,
+        free_thresh=free_thresh,
     )
     return CreatedOut(id=world_id)
 

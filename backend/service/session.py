@@ -17,6 +17,10 @@ next (a resumed loop, a step, a reset) waits until the snapshot before it has re
 A session restored after a restart (``restored``) comes back paused and rebuilds its run
 from its log in a worker (:meth:`rebuild_blocking`, ``session_restore``); its steps and
 resets wait until that is done.
+
+A pause stops the robot's motors. A running session that no WebSocket viewer watches
+(``viewer_joined`` / ``viewer_left``) pauses by itself after ``idle_pause_s``, saying so
+in ``error`` (:func:`~backend.service.session_state.idle_pause_note`).
 """
 
 from __future__ import annotations
@@ -31,14 +35,12 @@ from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any, TypeVar
 
-import numpy as np
-
 from backend.explore.go_to import GoTo, GoToSettings
 from backend.explore.teleop import TeleopPolicy, command_for_key
 from backend.links.base import LinkError
 from backend.service import snapshots
 from backend.service.disk_space import DiskFullError, is_disk_full
-from backend.service.errors import ControlError
+from backend.service.errors import ControlError, ServiceError
 from backend.service.frames import nan_to_none
 from backend.service.live_view import LiveView
 from backend.service.session_restore import ResumedRun, ended_note, rebuilding_note, rebuilt_note
@@ -49,12 +51,10 @@ from backend.service.session_run import (
     Source,
     SourceFactory,
 )
-from backend.service.session_state import FinishReason, SessionState
+from backend.service.session_state import FinishReason, SessionState, idle_pause_note
 from backend.service.snapshot_jobs import Capture, SnapshotJobs
 from backend.service.storage import SessionRecord, Storage
 from backend.slam.engine import SlamEngine
-from backend.slam.observation import Observation
-from backend.slam.pose import Pose
 
 log = logging.getLogger(__name__)
 
@@ -79,9 +79,11 @@ class Session:
         created: float | None = None,
         executor: Executor | None = None,
         restored: SessionRecord | None = None,
+        idle_pause_s: float = 0.0,
     ) -> None:
         """``restored``: the stored record of a session that was active when the server
-        stopped; it comes back paused, and :meth:`rebuild_blocking` rebuilds it from its log."""
+        stopped; it comes back paused, and :meth:`rebuild_blocking` rebuilds it from its log.
+        ``idle_pause_s``: running this long without a viewer pauses it (0: never)."""
         self.id = session_id
         self.config = config
         self._open_source = open_source
@@ -96,6 +98,11 @@ class Session:
         self._executor = executor  # the manager's session workers; None: asyncio's default pool
         self.closed = False  # deleted (or the server is stopping): viewers disconnect
         self.closed_reason = ""
+        self.idle_pause_s = idle_pause_s
+        self._viewers = 0  # WebSocket viewers attached now
+        self._idle_timer: asyncio.TimerHandle | None = None  # the pause when nobody watches
+        self._idle_generation = 0  # grows whenever the countdown is stopped or begun again
+        self._idle_pausing: set[asyncio.Task[None]] = set()
         self._lock = threading.RLock()  # the engine, the link and the log: one step at a time
         self._task: asyncio.Task[None] | None = None
         self._control_lock = asyncio.Lock()  # one control at a time (binds to a loop on first wait)
@@ -109,9 +116,19 @@ class Session:
         # Set once the run may step: at once, or when a restored one is rebuilt and saved.
         self._rebuilt = threading.Event()
         self._restored_from = restored.state if restored is not None else None
-        self._restore_note: str | None = None  # shown in ``error`` until the user carries on
+        # Shown in ``error`` until the user carries on: restored, or paused as nobody watched.
+        self._restore_note: str | None = None
         self._disk_full = False  # paused on a full disk: room first before stepping again
         self._reopen_log = False  # ... and the run rebuilt from its log (a log write failed)
+        # Auto-resume: the loop the session ran on, and whether it runs on when the robot's
+        # link is back (it was running when the link dropped, and ``config.auto_resume``).
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._resume_when_linked = False
+        # Asked before the session runs on by itself: ServiceError if it may not (the
+        # manager's running limit); None: it may.
+        self.may_start: Callable[[], None] | None = None
+        self._brake_lock = threading.Lock()  # teleop stops: one at a time, and one more at most
+        self._braking = self._brake_again = False
         if restored is None:
             self._run = self._open_run(None)
             self._rebuilt.set()
@@ -161,7 +178,9 @@ class Session:
         """One step (see :meth:`SessionRun.step`); returns the robot time it took (s).
 
         A step that ends the run saves the final snapshot, then sets the state
-        (finished / disconnected / failed).
+        (finished / disconnected / failed). An ended run lets its robot go; one that lost
+        its robot's link while running runs on by itself when the link is back
+        (``config.auto_resume``).
         """
         self._rebuilt.wait()
         with self._lock:
@@ -173,8 +192,20 @@ class Session:
                 # the run carries on from its log once there is room again.
                 self._storage.reserve.release()
                 self._disk_full = self._reopen_log = True
-            if outcome.ended is not None:
-                self._finish(outcome.ended, outcome.error)
+            if outcome.ended is None:
+                return outcome.robot_dt_s
+            self._halt_teleop()
+            if outcome.ended is SessionState.DISCONNECTED and not self.state.active:
+                return outcome.robot_dt_s  # stopped meanwhile: the robot was let go under it
+            was_running = self.state is SessionState.RUNNING
+            self._finish(outcome.ended, outcome.error)
+            if not self.state.active:
+                self._run.release_robot()
+            elif self.state is SessionState.DISCONNECTED:
+                self._resume_when_linked = (
+                    was_running and outcome.link_lost and self.config.auto_resume
+                )
+                self._resume_if_linked()  # the link may be back already
             return outcome.robot_dt_s
 
     async def _reopen_after_disk_full(self) -> None:
@@ -264,10 +295,12 @@ class Session:
         """Wait until the run may step (a restored one: rebuilt from its log and saved)."""
         return self._rebuilt.wait(timeout_s)
 
-    def _clear_restore_note(self) -> None:
-        """The user carries a restored session on: the note that it was restored is done."""
-        note, self._restore_note = self._restore_note, None
-        if note is not None and self.error == note:
+    def _clear_stale_error(self) -> None:
+        """The state changes (a start, a step, a pause, a stop): what ``error`` said (the note
+        that the session was restored or paused by itself, a lost link, a full disk) is done."""
+        self._restore_note = None
+        self._resume_when_linked = False  # the user has taken over
+        if self.error is not None:
             self.error = None
             self._storage.update_session(self.id, clear_error=True)
 
@@ -340,6 +373,7 @@ class Session:
             capture.grid,
             capture.stats,
             with_quadtree=capture.final,
+            history=self.view.history,
         )
         self.snapshot_at = saved_at
         self._storage.update_session(
@@ -429,31 +463,70 @@ class Session:
             await asyncio.gather(*list(self._snapshot_jobs), return_exceptions=True)
 
     def teleop(self, command: str) -> None:
-        """Queue a teleop command (forward/back/left/right or W/A/S/D); ``stop`` drops the queue.
-        Either cancels a goal being driven to: the user has taken over."""
+        """Drive by hand: forward/back/left/right (or W/A/S/D) plays next, instead of any
+        command waiting (``TeleopPolicy.push``: one waits at most, so a key pressed again or
+        held down books no more driving); ``stop`` drops the waiting one and brakes the robot
+        at once, cutting a move under way short. Either cancels a goal being driven to: the
+        user has taken over. ``stats.teleop`` tells what waits and what plays."""
         policy = self.source.policy
         if not isinstance(policy, TeleopPolicy):
             raise ControlError(
                 409, "this session is not driven by teleop; create one with policy 'teleop'"
             )
-        self._cancel_goal("cancelled by a teleop command")
-        if command.strip().lower() == "stop":
-            with self._lock:
-                # TeleopPolicy has no clear(); its decide() ignores the observation, so
-                # playing the queue into nothing empties it.
-                idle = Observation(0.0, Pose(0.0, 0.0, 0.0), np.zeros(0))
-                while policy.pending:
-                    policy.decide(idle, None)
-                with contextlib.suppress(LinkError):  # nothing to stop on a lost robot
-                    self.source.link.stop()
-        else:
+        stop = command.strip().lower() == "stop"
+        if not stop:
             try:
                 name = command_for_key(command)
             except ValueError as error:
                 raise ControlError(422, str(error)) from None
+        self._cancel_goal("cancelled by a teleop command")
+        if stop:
+            policy.clear()
+            self._brake()
+        else:
             policy.push(name)
+        self.view.set_status(self.state, self.stats())
+        self._notify()
         if self._wake is not None:
             self._wake.set()
+
+    def _brake(self) -> None:
+        """Stop the wheels now (``SessionRun.brake``); a move under way is cut short with a
+        stop to the link, sent in a worker: not on the event loop, and without waiting for
+        the step (a link takes a stop while a move runs: the EV3 agent cuts it short; the
+        simulator has nothing to stop). One stop is sent at a time, and stops asked for
+        meanwhile make one more at most: a flood of stops does not flood the robot."""
+        if not self._run.brake():
+            return  # nothing turns the wheels; what the step had yet to do is dropped
+        with self._brake_lock:
+            if self._braking:
+                self._brake_again = True
+                return
+            self._braking = True
+        link = self.source.link
+
+        def send_stops() -> None:
+            while True:
+                with contextlib.suppress(LinkError):  # nothing to stop on a lost robot
+                    link.stop()
+                with self._brake_lock:
+                    if not self._brake_again:
+                        self._braking = False
+                        return
+                    self._brake_again = False
+
+        if self._executor is not None:
+            with contextlib.suppress(RuntimeError):  # the workers have shut down: here, then
+                self._executor.submit(send_stops)
+                return
+        send_stops()
+
+    def _halt_teleop(self) -> None:
+        """The run no longer steps (paused, stopped, ended, the robot lost): no command is
+        being played any more."""
+        policy = self.source.policy
+        if isinstance(policy, TeleopPolicy):
+            policy.halt()
 
     async def go_to(self, x_m: float, y_m: float) -> None:
         """Drive to a point of the map frame, instead of any goal before it; the session's
@@ -509,6 +582,7 @@ class Session:
         dropped (at shutdown :meth:`wait_stopped` has waited for them all before)."""
         self.closed_reason = reason
         self.closed = True
+        self._resume_when_linked = False  # nothing runs on by itself any more
         self._snapshots.closed = True
         self._notify()
         self._snapshots.wait_idle()
@@ -559,9 +633,57 @@ class Session:
     # ------------------------------------------------------------ listeners
 
     def link_changed(self, connected: bool, reason: str | None) -> None:
-        """Called by a robot link's thread when the robot goes away or comes back."""
+        """Called by a robot link's thread when the robot goes away or comes back; a session
+        that lost the link while it ran runs on (``config.auto_resume``)."""
         self.view.set_status(self.state, self.stats())
         self._notify()
+        if connected:
+            self._resume_if_linked()
+
+    def _resume_if_linked(self) -> None:
+        """From any thread: if the session went disconnected while running, may run on by
+        itself, and its link is up, start it again on its event loop."""
+        loop = self._loop
+        if (
+            loop is None
+            or not self._resume_when_linked
+            or self.state is not SessionState.DISCONNECTED
+            or not self.source.link.connected
+        ):
+            return
+        with contextlib.suppress(RuntimeError):  # the loop has closed: nothing runs any more
+            asyncio.run_coroutine_threadsafe(self._auto_resume(), loop)
+
+    async def _auto_resume(self) -> None:
+        """Run on after the link came back, as a start would (within the running limit), unless
+        a control came first; the error that said the link was lost goes with the state."""
+        try:
+            async with self._control_lock:
+                if (
+                    self.closed
+                    or not self._resume_when_linked
+                    or self.state is not SessionState.DISCONNECTED
+                    or not self.source.link.connected
+                ):
+                    return
+                await self._join()  # the loop that lost the link has ended
+                self._resume_when_linked = False
+                if self.may_start is not None:
+                    try:
+                        self.may_start()
+                    except ServiceError as refusal:
+                        self.error = (
+                            f"the link to the EV3 is back, but the session cannot run on by "
+                            f"itself: {refusal.detail}, then Start carries on"
+                        )
+                        self._storage.update_session(self.id, error=self.error)
+                        self.view.set_status(self.state, self.stats())
+                        self._notify()
+                        return
+                log.info("session %s runs on: the link to the robot is back", self.id)
+                await self._start()
+        except Exception:  # a task's error would go unseen: say it in the server's log
+            log.exception("session %s could not run on by itself", self.id)
 
     def subscribe(self) -> asyncio.Event:
         """An event set whenever the session changes (call from the event loop)."""
@@ -597,23 +719,32 @@ class Session:
         await self._reopen_after_disk_full()
         self.state = SessionState.RUNNING
         self.updated = time.time()
-        self._clear_restore_note()
+        self._clear_stale_error()
+        self._loop = asyncio.get_running_loop()  # where the run goes on after a lost link
         self.view.set_status(self.state, self.stats())
         self._storage.update_session(self.id, state=SessionState.RUNNING)
         self._wake = asyncio.Event()
         self._task = asyncio.create_task(self._run_loop(), name=f"session {self.id}")
+        self._arm_idle_pause()
         self._notify()
 
     async def pause(self) -> None:
         async with self._control_lock:
             await self._pause()
 
-    async def _pause(self) -> None:
+    async def _pause(self, note: str | None = None) -> None:
+        """Pause after the step under way, the robot's motors stopped; ``note`` says why it
+        paused (in ``error`` until the user carries on), when it paused by itself."""
         if self.state is not SessionState.RUNNING:
             raise ControlError(409, f"the session is {self.state}, not running")
         self.state = SessionState.PAUSED
         self.updated = time.time()
+        self._clear_stale_error()
         await self._join()
+        await self._in_worker(self._halt_robot)
+        if note is not None and self.state is SessionState.PAUSED:  # not ended meanwhile
+            self.error = self._restore_note = note
+            self._storage.update_session(self.id, error=note)
         self._record_state()
         self._snapshot_later(final=True)  # the answer does not wait for the map files
         self._notify()
@@ -623,7 +754,12 @@ class Session:
         follows records its files, steps and stats when they are in place."""
         self.view.set_status(self.state, self.stats())
         self._storage.update_session(
-            self.id, state=self.state, finish_reason=self._run.finish_reason, steps=self.steps
+            self.id,
+            state=self.state,
+            finish_reason=self._run.finish_reason,
+            steps=self.steps,
+            error=self.error,
+            clear_error=self.error is None,
         )
 
     async def step(self) -> None:
@@ -637,9 +773,10 @@ class Session:
             raise ControlError(409, f"the session is {self.state}; reset it to step again")
         await self._reopen_after_disk_full()
         self.state = SessionState.PAUSED
-        self._clear_restore_note()
+        self._clear_stale_error()
         await self._after_final_read()
         await self._in_worker(self.step_blocking)
+        self._halt_teleop()  # paused: the scan after the command waits for the next step
         self._record_state()
         self._snapshot_later(final=True)
         self._notify()
@@ -649,13 +786,21 @@ class Session:
             await self._stop()
 
     async def _stop(self) -> None:
-        """End the run and keep its results (state finished, reason stopped)."""
+        """End the run and keep its results (state finished, reason stopped). A real robot
+        is let go at once, before the step under way ends (which that step does not
+        survive): its motors stop, its link closes for good, its agent is free."""
         if not self.state.active:
             return
         self.state = SessionState.FINISHED
+        self._clear_stale_error()
         self._run.finish(FinishReason.STOPPED)
+        policy = self.source.policy
+        if isinstance(policy, TeleopPolicy):
+            policy.clear()  # nothing waiting plays after the stop
         self.updated = time.time()
+        await self._in_worker(self._run.release_robot)
         await self._join()
+        self._halt_teleop()
         self._record_state()
         self._snapshot_later(final=True)  # the answer does not wait for the map files
         self._notify()
@@ -698,6 +843,63 @@ class Session:
             self._wake.set()
         if task is not None and task is not asyncio.current_task():
             await task
+
+    def _halt_robot(self) -> None:
+        """Stop the robot's motors: a paused robot stands still, whatever a command cut
+        short would do (nothing to stop in the simulator, a replay, or on a lost robot)."""
+        with self._lock, contextlib.suppress(LinkError):
+            self.source.link.stop()
+
+    # ----------------------------------------------------- viewers and the idle pause
+
+    @property
+    def viewers(self) -> int:
+        """The WebSocket viewers attached now."""
+        return self._viewers
+
+    def viewer_joined(self) -> None:
+        """A viewer attached (call from the event loop): the countdown to the idle pause stops."""
+        self._viewers += 1
+        self._disarm_idle_pause()
+
+    def viewer_left(self) -> None:
+        """A viewer went away; when it was the last, the countdown to the idle pause begins."""
+        self._viewers = max(0, self._viewers - 1)
+        self._arm_idle_pause()
+
+    def _arm_idle_pause(self) -> None:
+        """A running session that nobody watches pauses in ``idle_pause_s``, counted from its
+        start or from when its last viewer left, unless a viewer attaches first."""
+        self._disarm_idle_pause()
+        if self.idle_pause_s > 0 and self._unwatched():
+            self._idle_timer = asyncio.get_running_loop().call_later(
+                self.idle_pause_s, self._idle_pause_due, self._idle_generation
+            )
+
+    def _disarm_idle_pause(self) -> None:
+        self._idle_generation += 1  # a pause already due but not yet begun is called off too
+        timer, self._idle_timer = self._idle_timer, None
+        if timer is not None:
+            timer.cancel()
+
+    def _unwatched(self) -> bool:
+        return self.running and self._viewers == 0 and not self.closed
+
+    def _idle_pause_due(self, generation: int) -> None:
+        if generation == self._idle_generation and self._unwatched():
+            task = asyncio.ensure_future(self._pause_unwatched(generation))
+            self._idle_pausing.add(task)
+            task.add_done_callback(self._idle_pausing.discard)
+
+    async def _pause_unwatched(self, generation: int) -> None:
+        async with self._control_lock:
+            if generation != self._idle_generation or not self._unwatched():
+                return  # a viewer came, or a control came first (a pause, a new start)
+            log.info("session %s pauses: nobody watched it for %g s", self.id, self.idle_pause_s)
+            try:
+                await self._pause(idle_pause_note(self.idle_pause_s))
+            except Exception:  # a task's error would go unseen: say it in the server's log
+                log.exception("session %s could not pause by itself", self.id)
 
     # ------------------------------------------------------------- the run loop
 
@@ -742,10 +944,12 @@ class Session:
             log.exception("session %s failed in its run loop", self.id)
             self._end(SessionState.FAILED, f"{type(error).__name__}: {error}")
             try:
+                await self._in_worker(self._run.release_robot)
                 await self._in_worker(self.write_snapshot)
             except Exception:
                 log.exception("session %s: the map could not be saved after the failure", self.id)
         finally:
+            self._halt_teleop()  # whatever ended the loop, no command is being played now
             self._notify()
 
     async def _paused_by_a_full_disk(self) -> bool:

@@ -15,9 +15,12 @@ import logging
 import math
 import shutil
 import time
+from collections.abc import Hashable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any
+
+import numpy as np
 
 from backend.explore.registry import POLICY_NAMES, make_policy
 from backend.links.base import LinkError
@@ -35,8 +38,17 @@ from backend.service.session_restore import ended_note
 from backend.service.session_run import SessionConfig, Source, SourceFactory
 from backend.service.session_state import SessionState
 from backend.service.storage import LogRecord, SessionRecord, Storage, is_valid_id, new_id
+from backend.service.thumbnails import (
+    Thumbnail,
+    Thumbnails,
+    classes_of_matrix,
+    classes_of_tiles,
+    classes_of_walls,
+    thumbnail_png,
+)
 from backend.service.worlds import WorldCatalogue
 from backend.sim.sensors import SENSOR_KINDS
+from backend.sim.world import World
 from backend.slam.settings import MODES
 
 log = logging.getLogger(__name__)
@@ -53,6 +65,7 @@ class SessionManager:
         self.worlds = worlds
         self.settings = settings
         self.robot_targets = RobotTargets(settings.ev3_networks)  # where EV3 sessions may connect
+        self.thumbnails = Thumbnails()  # the sessions panel's pictures, made again on change
         self._live: dict[str, Session] = {}
         # Steps and snapshots of running sessions: one worker each, plus some for controls of
         # paused ones, so that a slow robot never waits behind asyncio's small default pool.
@@ -106,6 +119,7 @@ class SessionManager:
             created=record.created,
             executor=self._workers,
             restored=record if carries_on else None,
+            idle_pause_s=self.settings.idle_pause_s,
         )
         if carries_on:
             self.storage.update_session(record.id, state=session.state, error=session.error)
@@ -136,7 +150,8 @@ class SessionManager:
             target = self.robot_targets.check(
                 config.ev3_host, int(config.ev3_port or DEFAULT_AGENT_PORT)
             )
-            connecting = self.robot_targets.connecting(target)  # 502/429 for the link's errors
+            # 502/429 for the link's errors, naming a session of ours that holds the agent
+            connecting = self.robot_targets.connecting(target, lambda: self._holder_of(target))
             opener = self._ev3_opener(config, ev3_token, holder, target)
         elif config.source == "log" and config.log_id is None:
             raise ServiceError(
@@ -175,6 +190,7 @@ class SessionManager:
                     self.storage,
                     snapshot_interval_s=self.settings.snapshot_interval_s,
                     executor=self._workers,
+                    idle_pause_s=self.settings.idle_pause_s,
                 )
         except LogFormatError as error:
             raise ServiceError(
@@ -183,10 +199,25 @@ class SessionManager:
         except ValueError as error:
             raise ServiceError(422, str(error)) from None
         holder.append(session)
+        session.may_start = self.check_room_to_start  # before it runs on by itself
         self.storage.add_session(session.record())
         self._live[session_id] = session
         self._retire_ended()
         return session
+
+    def _holder_of(self, target: RobotTarget) -> str | None:
+        """The id of an open EV3 session connected to ``target`` (a stopped or ended one has
+        let its robot go), for the answer that the agent is busy."""
+        for session in self._live.values():
+            config = session.config
+            if (
+                config.source == "ev3"
+                and session.state.active
+                and config.ev3_host == target.host
+                and int(config.ev3_port or DEFAULT_AGENT_PORT) == target.port
+            ):
+                return session.id
+        return None
 
     def _retire_ended(self) -> None:
         """Keep memory bounded: the oldest ended sessions leave memory (their engines hold
@@ -463,8 +494,83 @@ class SessionManager:
                     await session.pause()
             await asyncio.to_thread(session.close)
         self.storage.delete_session(session_id)
+        self.thumbnails.forget(session_id)
         shutil.rmtree(self.storage.session_dir(session_id), ignore_errors=True)
         self.storage.reserve.restore()
+
+    async def delete_in_state(self, state: SessionState) -> tuple[str, ...]:
+        """Delete every session in ``state``, finished or failed, with its files; the ids
+        deleted, oldest first. A session that runs again meanwhile (reset) is not touched."""
+        if state.active:
+            raise ValueError(f"only ended sessions are deleted in bulk, not {state} ones")
+        deleted: list[str] = []
+        for record in self.storage.list_sessions():
+            session = self._live.get(record.id)
+            # Looked at again for each: the deletes before it let other requests in.
+            if (session.state if session is not None else record.state) is not state:
+                continue
+            if session is None and self.storage.get_session(record.id) is None:
+                continue  # deleted meanwhile by another request
+            await self.delete(record.id)
+            deleted.append(record.id)
+        return tuple(deleted)
+
+    # ------------------------------------------------------------- thumbnails
+
+    def thumbnail(self, session_id: str) -> Thumbnail:
+        """The session's map as a small PNG (``thumbnails``): the live map of a live session,
+        the last snapshot's of a stored one; before there is a map, a simulated session's
+        world. Made again only when the session has changed. ServiceError 404 for an unknown
+        session, or one with nothing to show yet (a replay or an EV3 before its first scan)."""
+        session = self._live.get(session_id)
+        if session is not None:
+            view = session.view
+            # The view's seq grows with every change of the map; ``updated`` tells runs apart.
+            key: Hashable = (session.updated, session.steps, view.seq, session.snapshot_at)
+            world = session.source.world if session.config.source == "sim" else None
+            return self.thumbnails.get(
+                session_id,
+                key,
+                lambda: self._thumbnail_png(
+                    session_id, session.config.source, view.tiles(), view.tile_size, world, False
+                ),
+            )
+        record, _ = self.record(session_id)  # 404 if unknown
+        key = (record.updated, record.steps, record.snapshot_at)
+
+        def render() -> bytes:
+            world_id = record.world_id
+            world = (
+                self.worlds.load(world_id)
+                if record.source == "sim" and world_id is not None and self.worlds.exists(world_id)
+                else None
+            )
+            return self._thumbnail_png(session_id, record.source, {}, 0, world, True)
+
+        return self.thumbnails.get(session_id, key, render)
+
+    def _thumbnail_png(
+        self,
+        session_id: str,
+        source: str,
+        tiles: dict[tuple[int, int], np.ndarray],
+        tile_size: int,
+        world: World | None,
+        from_snapshot: bool,
+    ) -> bytes:
+        if tiles:
+            return thumbnail_png(classes_of_tiles(tiles, tile_size))
+        matrix_file = self.storage.session_map_dir(session_id) / "map.npy"
+        if from_snapshot and matrix_file.is_file():
+            return thumbnail_png(classes_of_matrix(np.load(matrix_file, allow_pickle=False)))
+        if world is not None:
+            return thumbnail_png(classes_of_walls(world.occupied))
+        what = {"log": "this replay", "ev3": "this EV3 session"}.get(source, "this session")
+        raise ServiceError(
+            404,
+            f"{what} has no map yet, so no thumbnail: it is drawn after the first scan "
+            "(start or step the session)",
+        )
 
     async def shutdown(self) -> None:
         """Pause every running session (each writes its final snapshot) and close them all.

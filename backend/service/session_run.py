@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -27,6 +28,7 @@ from backend.explore.actions import Action
 from backend.explore.go_to import GoalStatus, GoTo
 from backend.explore.policy import Policy
 from backend.explore.slam_view import SlamView
+from backend.explore.teleop import TeleopPolicy
 from backend.links.base import LinkError, RobotLink
 from backend.logs.base import START_KEY, LogFormatError, LogHeader
 from backend.logs.jsonl import LogWriter
@@ -67,6 +69,8 @@ class SessionConfig:
     source: str = "sim"  # "sim" | "log" | "ev3"
     ev3_host: str | None = None  # the agent's address (its token is never stored)
     ev3_port: int | None = None
+    # A robot whose link dropped while the session ran: run on by itself once it is back.
+    auto_resume: bool = True
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -117,6 +121,7 @@ class StepOutcome:
     error: str | None = None  # what went wrong, for the user (disconnected, failed)
     reason: FinishReason | None = None  # why it finished
     disk_full: bool = False  # paused: the log could not be written (the step is not taken)
+    link_lost: bool = False  # disconnected as the robot's link was down (not a robot's error)
 
 
 class SessionRun:
@@ -171,6 +176,10 @@ class SessionRun:
         self.last_t = math.nan
         self.last_actions: list[Action] | None = None  # None: no step yet, or the policy is done
         self.finish_reason: FinishReason | None = None  # set when the run finishes
+        self._released = False  # the robot was let go (release_robot)
+        self._motion_lock = threading.Lock()  # the phase and the brake: a step and a stop
+        self._phase: str | None = None  # "scanning" or "moving" while a step waits on the robot
+        self._brakes = 0  # stops so far: one since a step decided its moves drops them
         self._step_ends: deque[float] = deque(maxlen=RATE_WINDOW_STEPS)
         meta = {**source.meta, "session": session_id, "seed": config.seed}
         if start is not None:  # a replay of this session's log maps in the same frame
@@ -189,9 +198,18 @@ class SessionRun:
         """One scan, engine update and policy decision; ``state`` is shown with the new figures.
 
         The run finishes when the policy is done (explored), at the step limit, or when a
-        replay runs out (log ended); it ends when the robot goes away, or on an error (its
+        replay runs out (end of log); it ends when the robot goes away, or on an error (its
         traceback goes to the log). The policy sees the estimate of this step's scan.
         """
+        with self._motion_lock:
+            self._phase = "scanning"
+        try:
+            return self._step(state)
+        finally:
+            with self._motion_lock:
+                self._phase = None
+
+    def _step(self, state: SessionState) -> StepOutcome:
         link = self.source.link
         robot_time_before = link.robot_time_s
         try:
@@ -199,7 +217,7 @@ class SessionRun:
         except LinkError as error:
             if self.source.kind == "replay":  # the log has run out: the normal end of a replay
                 return self._finished(FinishReason.LOG_ENDED)
-            return self._disconnected(error)
+            return self._disconnected(error, state)
         except LogFormatError as error:
             log.warning("session %s failed: the log cannot be replayed: %s", self.session_id, error)
             return StepOutcome(
@@ -223,14 +241,19 @@ class SessionRun:
         try:
             policy = self.source.policy
             slam = SlamView.of(self.engine, estimate)  # builds the live map only if asked to
+            brakes = self._brakes  # a stop from now on drops the moves decided here
             actions: list[Action] | None = self._drive_to_goal(slam, state)
             if actions is None:
                 actions = [] if policy is None else policy.decide(observation, slam)
+                if isinstance(policy, TeleopPolicy):  # what it plays now, for the viewers
+                    self.view.set_status(state, self.stats())
             for action in actions or []:
+                if not self._begin_motion(brakes):
+                    break  # a stop came (brake): the moves not begun are dropped
                 action.apply(link)
         except LinkError as error:  # the robot went away mid-move: it can be resumed
             self.last_actions = []
-            return self._disconnected(error)
+            return self._disconnected(error, state)
         except Exception as error:
             return self._failed(error)
         self.last_actions = actions
@@ -240,6 +263,27 @@ class SessionRun:
         if self.steps >= self.config.max_steps:
             return self._finished(FinishReason.STEP_LIMIT, robot_dt_s)
         return StepOutcome(robot_dt_s)
+
+    # ------------------------------------------------------------------ braking
+
+    def _begin_motion(self, brakes: int) -> bool:
+        """Before each move of a step: False once a stop has come since its moves were
+        decided (``brakes`` was the count of stops then)."""
+        with self._motion_lock:
+            if self._brakes != brakes:
+                return False
+            self._phase = "moving"
+            return True
+
+    def brake(self) -> bool:
+        """A teleop ``stop``, from any thread, at once: the moves already decided and not yet
+        begun are dropped (a command after the stop plays as usual). Returns whether a move
+        is under way, which the caller then cuts short with ``link.stop()`` (that waits for
+        the robot). A scan under way is left to finish: it turns no wheel, and the map needs
+        it (stopping it would make the link take it again)."""
+        with self._motion_lock:
+            self._brakes += 1
+            return self._phase == "moving"
 
     def finish(self, reason: FinishReason) -> None:
         """Say why the run finished; the first reason stands (a stop while the last step
@@ -292,9 +336,25 @@ class SessionRun:
         self.finish(reason)
         return StepOutcome(robot_dt_s, ended=SessionState.FINISHED, reason=self.finish_reason)
 
-    def _disconnected(self, error: LinkError) -> StepOutcome:
+    def _disconnected(self, error: LinkError, state: SessionState) -> StepOutcome:
+        """The robot cannot do what was asked: its link is down (it reconnects by itself), or
+        the robot said no. The error says which, and what happens next."""
+        if self._released:  # let go on purpose (the session stopped): nothing went wrong
+            return StepOutcome(ended=SessionState.DISCONNECTED, error=str(error))
         log.warning("session %s: the robot went away: %s", self.session_id, error)
-        return StepOutcome(ended=SessionState.DISCONNECTED, error=str(error))
+        link = self.source.link
+        if link.connected:
+            return StepOutcome(ended=SessionState.DISCONNECTED, error=str(error))
+        why = link.last_error or str(error)
+        if self.config.auto_resume and state is SessionState.RUNNING:
+            then = "the session runs on by itself once it is back"
+        else:
+            then = "Start carries on once it is back"
+        return StepOutcome(
+            ended=SessionState.DISCONNECTED,
+            error=f"the link to the EV3 was lost ({why}); {then}",
+            link_lost=True,
+        )
 
     def _failed(self, error: Exception) -> StepOutcome:
         log.error("session %s failed in a step", self.session_id, exc_info=error)
@@ -376,12 +436,28 @@ class SessionRun:
         if self.source.kind == "ev3":  # a real robot: is it there right now?
             stats["link_connected"] = link.connected
             stats["link_error"] = link.last_error
+        policy = self.source.policy
+        if isinstance(policy, TeleopPolicy):  # what the driver needs: is the robot busy?
+            stats["teleop"] = {**policy.report(), "phase": self._phase}
         world = self.source.world
         if world is not None:
             stats["position_error_m"] = self.last_position_error_m
             stats["coverage"] = self._coverage  # of the last map measured (_measure_coverage)
             stats["bumps"] = link.bumps
         return stats
+
+    def release_robot(self) -> None:
+        """Let a real robot go for good (the run has ended): its motors stop, its link closes
+        and never reconnects, and its agent is free for another controller at once. May run
+        while a step waits on the robot: that step ends disconnected, which the session
+        ignores. The simulator and a replay hold nothing to let go of."""
+        if self.source.kind != "ev3" or self._released:
+            return
+        self._released = True
+        try:
+            self.source.link.close()
+        except (LinkError, OSError):
+            log.warning("session %s: the robot's link did not close cleanly", self.session_id)
 
     def close(self) -> None:
         """Release the link and close the log (also when the link fails to close)."""

@@ -12,7 +12,8 @@ step or a run ends by itself at the step limit, when the policy is done, when a 
 runs out (finished), when the robot goes away (disconnected: it can be started again)
 or on an error (failed). Reset takes any state back to created.
 
-A finished session says why it finished (:class:`FinishReason`).
+A finished session says why it finished (:class:`FinishReason`); a session that paused by
+itself says why in its error line (:func:`idle_pause_note`, or the full disk's note).
 """
 
 from __future__ import annotations
@@ -45,4 +46,21 @@ class FinishReason(StrEnum):
     EXPLORED = "explored"  # the policy is done (exploring: no reachable frontier is left)
     STEP_LIMIT = "step limit"  # it took max_steps scans
     STOPPED = "stopped"  # the user stopped it
-    LOG_ENDED = "log ended"  # a replay played its whole log
+    LOG_ENDED = "end of log"  # a replay played its whole log
+
+
+# What older versions stored for a reason that has another name now (read by ``storage``).
+RENAMED_FINISH_REASONS = {"log ended": FinishReason.LOG_ENDED}
+
+
+def finish_reason_of(value: str) -> FinishReason:
+    """The finish reason a stored string names, under its old name too; ValueError otherwise."""
+    renamed = RENAMED_FINISH_REASONS.get(value)
+    return renamed if renamed is not None else FinishReason(value)
+
+
+def idle_pause_note(idle_pause_s: float) -> str:
+    """Why a running session that nobody watched for ``idle_pause_s`` paused by itself."""
+    minutes = idle_pause_s >= 60
+    duration = f"{idle_pause_s / 60:.3g} min" if minutes else f"{idle_pause_s:.3g} s"
+    return f"paused: nobody watched it for {duration}"

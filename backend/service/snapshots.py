@@ -1,8 +1,9 @@
 """A session's map snapshot: the offline runner's export files, a zip of all of them, the stats.
 
 The formats belong to ``backend.export.map_files`` (the same bytes the offline
-runner writes); this module adds the zip, ``stats.json``, the download media types,
-and writes them so that a crash mid-snapshot leaves whole files behind.
+runner writes); this module adds the zip, ``stats.json``, the run's figures step by step
+(``history.json``, see ``stats_history``; not a download), the download media types, and
+writes them so that a crash mid-snapshot leaves whole files behind.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import yaml
 
 from backend.export.map_files import FILE_NAMES, export_bytes, grid_from_matrix, map_quadtree_bytes
 from backend.files import write_atomic
+from backend.service.stats_history import HISTORY_FILE, StatsHistory
 from backend.slam.grid_map import OccupancyGrid
 
 MAP_FILES = FILE_NAMES
@@ -39,13 +41,23 @@ STATS_FILE = "stats.json"
 
 
 def write_snapshot(
-    folder: Path, grid: OccupancyGrid, stats: dict[str, Any], *, with_quadtree: bool
+    folder: Path,
+    grid: OccupancyGrid,
+    stats: dict[str, Any],
+    *,
+    with_quadtree: bool,
+    history: StatsHistory | None = None,
 ) -> float:
     """Write the map's downloads, their zip and ``stats`` (JSON-safe) into ``folder``, each
     file atomic; returns the time it was saved, which ``stats.json`` holds as ``saved_at``.
 
     Without the quads tree (see :func:`export_files`), one left by an earlier snapshot
-    is removed: no file may be older than the others.
+    is removed: no file may be older than the others. ``history`` (the live view's) is
+    written as ``history.json`` up to the step ``stats`` describes (a running session may
+    have stepped on since the snapshot was read), whose row takes the figures of ``stats``
+    if no later step has come (they can differ from the step's own: the map redrawn when a
+    run pauses or ends); a rebuilt run first takes back what the file saved before had
+    (:meth:`StatsHistory.adopt_saved`).
     """
     files = export_files(grid, with_quadtree=with_quadtree)
     if not with_quadtree:
@@ -53,6 +65,13 @@ def write_snapshot(
     for name, data in files.items():
         write_atomic(folder / name, data)
     write_atomic(folder / ZIP_FILE, zip_files(files))
+    if history is not None:
+        history.adopt_saved(folder)
+        steps = stats.get("steps")
+        until = steps - 1 if isinstance(steps, int) else None
+        if until is not None:
+            history.record(until, stats)  # its newest row: what stats.json says (if still newest)
+        write_atomic(folder / HISTORY_FILE, history.to_json(until=until))
     saved_at = time.time()
     write_atomic(
         folder / STATS_FILE, json.dumps({**stats, "saved_at": saved_at}, indent=1).encode()

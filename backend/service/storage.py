@@ -28,7 +28,12 @@ from typing import Any, Literal
 
 from backend.service.disk_space import RESERVE_FILE, DiskFullError, DiskReserve, is_disk_full
 from backend.service.errors import ServiceError
-from backend.service.session_state import FinishReason, SessionState
+from backend.service.session_state import (
+    RENAMED_FINISH_REASONS,
+    FinishReason,
+    SessionState,
+    finish_reason_of,
+)
 
 DB_NAME = "ev3slam.sqlite3"
 SCHEMA_VERSION = 2
@@ -98,6 +103,10 @@ class LogRecord:
     created: float
 
 
+SessionSource = Literal["sim", "log", "ev3"]
+SESSION_SOURCES: tuple[SessionSource, ...] = ("sim", "log", "ev3")
+
+
 @dataclass(frozen=True)
 class SessionRecord:
     id: str
@@ -112,6 +121,15 @@ class SessionRecord:
     created: float
     updated: float
     finish_reason: FinishReason | None = None  # set when the state is finished
+
+    @property
+    def source(self) -> SessionSource:
+        """What the session runs on: "sim", "log" (a replay) or "ev3", as it was created."""
+        source = self.settings.get("source")
+        for known in SESSION_SOURCES:
+            if source == known:
+                return known
+        return "log" if self.log_id is not None else "sim"  # a record from before sources
 
 
 class Storage:
@@ -403,6 +421,12 @@ def _world(row: sqlite3.Row) -> WorldRecord:
 
 
 def _session(row: sqlite3.Row) -> SessionRecord:
+    # A finish reason stored under its old name ("log ended") reads as today's.
+    reason = finish_reason_of(row["finish_reason"]) if row["finish_reason"] else None
+    stats = json.loads(row["stats_json"])
+    renamed = RENAMED_FINISH_REASONS.get(str(stats.get("finish_reason")))
+    if renamed is not None:
+        stats["finish_reason"] = str(renamed)
     return SessionRecord(
         id=row["id"],
         world_id=row["world_id"],
@@ -410,10 +434,10 @@ def _session(row: sqlite3.Row) -> SessionRecord:
         settings=json.loads(row["settings_json"]),
         state=SessionState(row["state"]),
         steps=int(row["steps"]),
-        stats=json.loads(row["stats_json"]),
+        stats=stats,
         error=row["error"],
         snapshot_at=row["snapshot_at"],
         created=float(row["created"]),
         updated=float(row["updated"]),
-        finish_reason=FinishReason(row["finish_reason"]) if row["finish_reason"] else None,
+        finish_reason=reason,
     )

@@ -3,7 +3,8 @@
 Each viewer has a sender (waits for the session to change, sends one frame with
 everything new since its cursor, at most ``max_frames_per_s``) and a receiver
 (JSON control, teleop and go-to messages). A slow viewer blocks only its own sender,
-which then coalesces: there is no queue to grow.
+which then coalesces: there is no queue to grow. The session counts its viewers (a running
+session that nobody watches pauses by itself after a while).
 """
 
 from __future__ import annotations
@@ -47,12 +48,14 @@ async def session_stream(websocket: WebSocket, session_id: str, sessions: Sessio
         return
     send_lock = asyncio.Lock()
     changed = session.subscribe()
+    session.viewer_joined()  # counted in the session's viewers; it is not idle while watched
     sender = asyncio.create_task(_send_frames(websocket, session, changed, send_lock, sessions))
     try:
         await _receive_messages(websocket, session, sessions, send_lock)
     except WebSocketDisconnect:
         pass
     finally:
+        session.viewer_left()
         session.unsubscribe(changed)
         sender.cancel()
         try:

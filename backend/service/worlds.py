@@ -1,23 +1,25 @@
 """The world catalogue: the bundled mazes in sim_worlds/ (ids = their names) and uploaded ones.
 
-Uploads are decoded by ``backend.sim.world`` (its WorldError messages reach the
-user), normalised to a black-on-white PNG and a YAML under a server-made id, and
-loaded back from those files, so an uploaded world behaves exactly like a bundled one.
+An upload is an image, an optional ROS map_server YAML (its ``image:`` ignored) and form
+fields that win over the YAML's (resolution, origin, start, negate, thresholds). It is
+decoded by ``backend.sim.world`` (its WorldError messages reach the user), normalised to a
+black-on-white PNG and a YAML under a server-made id (the YAML's ``source_rule`` keeps the
+rule the user's image was read with), and loaded back from those files, so an uploaded world
+behaves exactly like a bundled one.
 """
 
 from __future__ import annotations
 
 import io
+import math
 import re
-import tempfile
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TypeVar
 
-import yaml
 from PIL import Image, UnidentifiedImageError
 
 from backend.files import write_atomic
@@ -26,13 +28,18 @@ from backend.service.errors import ServiceError
 from backend.service.storage import Storage, WorldRecord, new_id
 from backend.sim.world import (
     BUNDLED_WORLDS_DIR,
+    DEFAULT_FREE_THRESH,
+    DEFAULT_OCCUPIED_THRESH,
     DEFAULT_RESOLUTION_M,
     MAX_IMAGE_BYTES,
     MAX_IMAGE_SIDE_PX,
     MAX_YAML_BYTES,
+    ImageRule,
+    MapYaml,
     World,
     WorldError,
     load_world,
+    read_map_yaml,
     world_from_image,
     world_to_png,
     world_to_yaml,
@@ -60,6 +67,12 @@ class WorldInfo:
     height_px: int
     start: Pose
     created: float | None
+    # How the walls were read from the world's image (for an upload, the user's image):
+    # ROS map_server's fields, see backend.sim.world.ImageRule.
+    negate: bool
+    occupied_thresh: float
+    free_thresh: float
+    mode: str
 
 
 CACHED_WORLDS = 16  # worlds (and their PNGs) kept decoded in memory, least recently used out
@@ -113,6 +126,10 @@ class WorldCatalogue:
             height_px=world.rows,
             start=world.start,
             created=record.created if record else None,
+            negate=world.rule.negate,
+            occupied_thresh=world.rule.occupied_thresh,
+            free_thresh=world.rule.free_thresh,
+            mode=world.rule.mode,
         )
 
     def load(self, world_id: str) -> World:
@@ -164,9 +181,18 @@ class WorldCatalogue:
         yaml_text: bytes | None = None,
         name: str | None = None,
         resolution_m: float | None = None,
+        origin: tuple[float | None, float | None] = (None, None),
         start: tuple[float | None, float | None, float | None] = (None, None, None),
+        negate: bool | None = None,
+        occupied_thresh: float | None = None,
+        free_thresh: float | None = None,
     ) -> str:
-        """Check, normalise and store an uploaded world; returns its id. Raises UploadError."""
+        """Check, normalise and store an uploaded world; returns its id. Raises UploadError.
+
+        ``yaml_text`` is a ROS map_server YAML (its ``image`` is ignored: ``image`` is the
+        picture); every other argument that is not None overrides the YAML's field, and
+        without either map_server's defaults hold (0.01 m per pixel, origin (0, 0), negate
+        0, occupied_thresh 0.65, free_thresh 0.196, the roomiest start)."""
         if len(image) > MAX_IMAGE_BYTES:
             raise UploadError(
                 413,
@@ -176,24 +202,30 @@ class WorldCatalogue:
             )
         self._storage.check_room("world", len(image))  # 507 before the work of decoding
         display_name = _display_name(name)
+        spec = _read_yaml_upload(yaml_text) if yaml_text is not None else None
+        _check_threshold_fields(occupied_thresh, free_thresh)
+        rule = spec.rule if spec is not None else ImageRule()
+        rule = replace(
+            rule,
+            negate=rule.negate if negate is None else bool(negate),
+            occupied_thresh=rule.occupied_thresh if occupied_thresh is None else occupied_thresh,
+            free_thresh=rule.free_thresh if free_thresh is None else free_thresh,
+        )
         try:
-            if yaml_text is not None:
-                if any(v is not None for v in (resolution_m, *start)):
-                    raise UploadError(
-                        422,
-                        "send either a yaml file or the fields resolution/start_x/start_y/"
-                        "start_theta, not both",
-                    )
-                world = _world_from_yaml_upload(image, yaml_text)
-            else:
-                world = world_from_image(
-                    image,
-                    name=display_name,
-                    resolution_m=DEFAULT_RESOLUTION_M if resolution_m is None else resolution_m,
-                    start=_start_pose(start),
-                )
+            world = world_from_image(
+                image,
+                name=display_name,
+                resolution_m=_resolution(resolution_m, spec),
+                origin=_origin(origin, spec),
+                start=_start_pose(start, spec),
+                negate=rule.negate,
+                occupied_thresh=rule.occupied_thresh,
+                free_thresh=rule.free_thresh,
+                mode=rule.mode,
+            )
         except WorldError as error:
-            raise UploadError(_status_for(image), str(error)) from error
+            status = _status_for(image)
+            raise UploadError(status, _upload_message(str(error), image, status)) from error
         world_id = new_id()
         image_path = self._storage.world_image_path(world_id)
         yaml_path = self._storage.world_yaml_path(world_id)
@@ -229,43 +261,91 @@ def _display_name(name: str | None) -> str:
     return cleaned or "uploaded world"
 
 
-def _start_pose(start: tuple[float | None, float | None, float | None]) -> Pose | None:
+def _check_threshold_fields(occupied_thresh: float | None, free_thresh: float | None) -> None:
+    defaults = {"occupied_thresh": DEFAULT_OCCUPIED_THRESH, "free_thresh": DEFAULT_FREE_THRESH}
+    for label, value in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
+        if value is not None and not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            raise UploadError(
+                422,
+                f"{label} must be a probability between 0 and 1 (map_server's default: "
+                f"{defaults[label]:g}), got {value!r}",
+            )
+
+
+def _start_pose(
+    start: tuple[float | None, float | None, float | None], spec: MapYaml | None = None
+) -> Pose | None:
+    """The form's start pose, else the YAML's, else None (the roomiest spot)."""
     x, y, theta = start
     if x is None and y is None:
         if theta is not None:
             raise UploadError(422, "start_theta needs start_x and start_y as well")
-        return None
+        return spec.start if spec is not None else None
     if x is None or y is None:
         raise UploadError(422, "give both start_x and start_y (metres, world coordinates)")
     return Pose(x, y, 0.0 if theta is None else theta)
 
 
-def _world_from_yaml_upload(image: bytes, yaml_text: bytes) -> World:
-    """Read an uploaded map_server YAML with the uploaded image, whatever file name it names."""
+def _read_yaml_upload(yaml_text: bytes) -> MapYaml:
+    """An uploaded map_server YAML's fields (422 naming the one that is wrong)."""
     if len(yaml_text) > MAX_YAML_BYTES:
         raise UploadError(
             413, f"the YAML is {len(yaml_text)} bytes; a world YAML is a few lines (limit 64 KB)"
         )
     try:
-        doc = yaml.safe_load(yaml_text.decode("utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError) as error:
-        raise UploadError(422, f"the YAML file is not valid YAML ({error})") from error
-    if not isinstance(doc, dict):
+        text = yaml_text.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise UploadError(
+            422, f"the YAML file is not UTF-8 text ({error}) — is it the map's .yaml?"
+        ) from error
+    try:
+        return read_map_yaml(text)
+    except WorldError as error:
+        raise UploadError(422, f"the YAML file: {error}") from error
+
+
+def _resolution(resolution_m: float | None, spec: MapYaml | None) -> float:
+    if resolution_m is not None:
+        return resolution_m
+    if spec is None:
+        return DEFAULT_RESOLUTION_M
+    if spec.resolution_m is None:
         raise UploadError(
             422,
-            "a world YAML must be a mapping with the fields resolution, origin (and optionally "
-            "negate, occupied_thresh, free_thresh, start)",
+            "the YAML file: YAML field resolution is missing — add it (metres per pixel, "
+            "e.g. 0.01) or send the form field resolution",
         )
-    doc["image"] = "image"  # the uploaded image, under our name; the user's name is ignored
-    with tempfile.TemporaryDirectory() as folder:
-        (Path(folder) / "image").write_bytes(image)
-        yaml_path = Path(folder) / "world.yaml"
-        yaml_path.write_text(yaml.safe_dump(doc), encoding="utf-8")
-        try:
-            return load_world(yaml_path)
-        except WorldError as error:
-            message = str(error).replace(f"{yaml_path}: ", "").replace(str(folder), "")
-            raise WorldError(message.replace("image: ", "", 1)) from error
+    return spec.resolution_m
+
+
+def _origin(origin: tuple[float | None, float | None], spec: MapYaml | None) -> tuple[float, float]:
+    x, y = origin
+    if spec is not None and spec.origin is None and (x is None or y is None):
+        raise UploadError(
+            422,
+            "the YAML file: YAML field origin is missing — add it ([x, y, yaw] of the "
+            "lower-left pixel, e.g. [0, 0, 0]) or send the form fields origin_x and origin_y",
+        )
+    yaml_x, yaml_y = spec.origin if spec is not None and spec.origin is not None else (0.0, 0.0)
+    return (yaml_x if x is None else x, yaml_y if y is None else y)
+
+
+def _upload_message(message: str, image: bytes, status: int) -> str:
+    """The world's error, or for a YAML sent as the image, where it should go."""
+    if status == 415 and _looks_like_map_yaml(image):
+        return (
+            "the image is a map_server YAML, not an image — send it as the yaml file and the "
+            "picture it names (its image: field) as the image"
+        )
+    return message
+
+
+def _looks_like_map_yaml(data: bytes) -> bool:
+    try:
+        text = data[:MAX_YAML_BYTES].decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return bool(re.search(r"^\s*(resolution|origin|image)\s*:", text, re.MULTILINE))
 
 
 def _status_for(image: bytes) -> int:

@@ -5,7 +5,11 @@ square whose lower-left corner is at
 ``origin + (col * resolution, (rows - 1 - row) * resolution)``.
 
 Worlds come from a ROS map_server YAML plus our ``start: [x, y, theta]``
-(:func:`load_world`) or from a bare uploaded image (:func:`world_from_image`).
+(:func:`load_world`, :func:`read_map_yaml`) or from a bare uploaded image
+(:func:`world_from_image`). The walls follow map_server's rule (:class:`ImageRule`):
+occupancy p = (255 - v) / 255 (v / 255 with ``negate``); free floor where
+p < ``free_thresh``; everything else, occupied (p > ``occupied_thresh``) and unknown
+alike, is wall: the robot drives only where the image says the floor is free.
 Everything a user can get wrong raises :class:`WorldError` with a message that
 says what was wrong and what to do, because those messages reach the dashboard.
 """
@@ -15,9 +19,9 @@ from __future__ import annotations
 import io
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
@@ -44,6 +48,7 @@ MAX_ORIGIN_M = 10_000.0  # the lower-left corner's distance from the map frame's
 """Metres per pixel for an image uploaded without YAML (EV3 scale: 1 px = 1 cm)."""
 DEFAULT_OCCUPIED_THRESH = 0.65
 DEFAULT_FREE_THRESH = 0.196
+MODES = ("trinary", "scale")  # map_server's modes that make sense for walls; raw does not
 DEFAULT_ROBOT_RADIUS_M = 0.07
 AUTO_START_MARGIN_M = 0.02
 AUTO_START_MAX_SIDE_PX = 1024  # larger images are searched for a start on blocks of pixels
@@ -58,6 +63,59 @@ class WorldError(ValueError):
 
 
 @dataclass(frozen=True)
+class ImageRule:
+    """How grey levels become walls: ROS map_server's ``negate``, thresholds and ``mode``.
+
+    Occupancy p = (255 - v) / 255, or v / 255 with ``negate`` (v the pixel's brightness,
+    times its alpha over free space). map_server calls p > ``occupied_thresh`` occupied,
+    p < ``free_thresh`` free and the rest unknown (``trinary``) or partly occupied
+    (``scale``). The simulator has no unknown space and no partial walls: only free
+    pixels are floor, every other pixel is wall, in either mode. So ``free_thresh`` decides
+    the walls; ``occupied_thresh`` only tells occupied from unknown (the preview shades them).
+    """
+
+    negate: bool = False
+    occupied_thresh: float = DEFAULT_OCCUPIED_THRESH
+    free_thresh: float = DEFAULT_FREE_THRESH
+    mode: str = "trinary"
+
+    def check(self, label: str = "") -> None:
+        """WorldError naming the field (``label`` before its name, e.g. "YAML field ")."""
+        for name, value in (
+            ("occupied_thresh", self.occupied_thresh),
+            ("free_thresh", self.free_thresh),
+        ):
+            if not _is_number(value) or not 0.0 <= value <= 1.0:
+                raise WorldError(
+                    f"{label}{name} must be a probability between 0 and 1 (map_server's "
+                    f"default is {_DEFAULTS[name]:g}), got {value!r}"
+                )
+        if self.free_thresh >= self.occupied_thresh:
+            raise WorldError(
+                f"{label}free_thresh {self.free_thresh:g} is not below occupied_thresh "
+                f"{self.occupied_thresh:g} — free_thresh must be the smaller one "
+                "(map_server's defaults: 0.196 and 0.65)"
+            )
+        if self.mode not in MODES:
+            raise WorldError(
+                f"{label}mode is {self.mode!r}; only trinary and scale are supported — "
+                "use mode: trinary (or leave it out)"
+            )
+
+    def as_yaml(self) -> dict[str, Any]:
+        """The map_server fields, as a YAML file writes them."""
+        return {
+            "negate": int(self.negate),
+            "occupied_thresh": float(self.occupied_thresh),
+            "free_thresh": float(self.free_thresh),
+            "mode": self.mode,
+        }
+
+
+_DEFAULTS = {"occupied_thresh": DEFAULT_OCCUPIED_THRESH, "free_thresh": DEFAULT_FREE_THRESH}
+
+
+@dataclass(frozen=True)
 class World:
     """Walls as a boolean image (True = wall), placed in the world frame."""
 
@@ -66,6 +124,9 @@ class World:
     origin: tuple[float, float]  # world position of the lower-left corner of the lower-left pixel
     start: Pose  # where the robot starts, in world coordinates
     name: str = "world"
+    # The rule the walls were read with from the image the world was made from (for an
+    # uploaded world the user's image, of which the stored PNG is the walls).
+    rule: ImageRule = ImageRule()
 
     @property
     def rows(self) -> int:
@@ -152,52 +213,116 @@ def world_from_image(
     negate: bool = False,
     occupied_thresh: float = DEFAULT_OCCUPIED_THRESH,
     free_thresh: float = DEFAULT_FREE_THRESH,
+    mode: str = "trinary",
     robot_radius_m: float = DEFAULT_ROBOT_RADIUS_M,
 ) -> World:
     """Build a world from image bytes (PNG, PGM, JPG, anything Pillow reads); dark pixels are walls.
 
-    ROS map_server semantics: occupancy p = (255 - v) / 255 (v / 255 if
-    ``negate``), a wall where p > ``occupied_thresh``. The simulator has no
-    unknown space, so everything else is free; transparent pixels are free.
-    Without ``start`` the robot starts where it has the most room in the
-    largest free region.
+    ROS map_server semantics (:class:`ImageRule`): occupancy p = (255 - v) / 255
+    (v / 255 if ``negate``); floor where p < ``free_thresh``, wall everywhere else
+    (occupied and unknown pixels alike); transparent pixels are floor. Without
+    ``start`` the robot starts where it has the most room in the largest free region.
+    An image that leaves the robot no room, but would leave it room read the other way
+    round, gets that said: it is probably inverted.
     """
     _check_resolution("resolution", resolution_m)
     _check_origin("origin x", origin[0])
     _check_origin("origin y", origin[1])
-    _check_thresholds(occupied_thresh, free_thresh)
+    rule = ImageRule(bool(negate), occupied_thresh, free_thresh, mode)
+    rule.check()
     _check_number("robot radius", robot_radius_m, positive=True)
 
     grey, alpha = _decode(data)
-    occupied = _walls(grey, alpha, negate=negate, occupied_thresh=occupied_thresh)
+    occupied = _walls(grey, alpha, rule)
     del grey, alpha
     occupied.flags.writeable = False  # the World is frozen; so are its walls
+    origin_xy = (float(origin[0]), float(origin[1]))
 
-    dark = "light" if negate else "dark"
+    def roomless(message: str) -> WorldError:
+        """The error for an image without room for the robot, with the inverted hint."""
+        return WorldError(message + _inverted_hint(data, rule, resolution_m, robot_radius_m))
+
+    dark = "dark" if rule.negate else "light"
     if occupied.all():
-        raise WorldError(
-            f"image is all black (no free space): every pixel is {dark} enough to be a wall "
-            f"(occupied_thresh {occupied_thresh:g}, negate {int(negate)}); "
+        raise roomless(
+            f"image is all black (no free space): no pixel is {dark} enough to be floor "
+            f"(floor where occupancy < free_thresh {rule.free_thresh:g}, negate "
+            f"{int(rule.negate)}){_grey_hint(data, rule)}; "
             "draw the floor in white and the walls in black"
         )
     if not occupied.any():
         raise WorldError(
-            f"image has no walls: no pixel is {dark} enough to be a wall "
-            f"(occupied_thresh {occupied_thresh:g}, negate {int(negate)}); "
+            f"image has no walls: every pixel is {dark} enough to be floor "
+            f"(occupancy < free_thresh {rule.free_thresh:g}, negate {int(rule.negate)}); "
             "a world needs walls — draw them in black on white"
         )
 
-    origin_xy = (float(origin[0]), float(origin[1]))
     if start is None:
-        world = World(occupied, float(resolution_m), origin_xy, Pose(0.0, 0.0, 0.0), name)
-        start = _auto_start(world, robot_radius_m)
+        world = World(occupied, float(resolution_m), origin_xy, Pose(0.0, 0.0, 0.0), name, rule)
+        try:
+            start = _auto_start(world, robot_radius_m)
+        except WorldError as error:
+            raise roomless(str(error)) from None
     else:
         for label, value in zip(("x", "y", "theta"), start, strict=True):
             _check_number(f"start {label}", value)
         start = Pose(float(start[0]), float(start[1]), wrap_angle(float(start[2])))
-    world = World(occupied, float(resolution_m), origin_xy, start, name)
-    check_start(world, world.start, robot_radius_m)
+    world = World(occupied, float(resolution_m), origin_xy, start, name, rule)
+    try:
+        check_start(world, world.start, robot_radius_m)
+    except WorldError as error:
+        if "outside the image" in str(error):
+            raise
+        raise roomless(str(error)) from None
     return world
+
+
+def _inverted_hint(data: bytes, rule: ImageRule, resolution_m: float, robot_radius_m: float) -> str:
+    """ "; it looks inverted: ..." when the image read with the other ``negate`` is mostly
+    floor and has room for the robot; else "". Only on the way to an error: it decodes the
+    image again rather than keep its grey levels through every upload."""
+    try:
+        grey, alpha = _decode(data)
+    except WorldError:
+        return ""
+    flipped = _walls(grey, alpha, replace(rule, negate=not rule.negate))
+    del grey, alpha
+    if not flipped.any() or flipped.mean() > 0.5:  # no walls, or mostly walls: no maze either
+        return ""
+    try:
+        _auto_start(World(flipped, resolution_m, (0.0, 0.0), Pose(0.0, 0.0, 0.0)), robot_radius_m)
+    except WorldError:
+        return ""
+    if rule.negate:
+        return (
+            "; it looks inverted: black walls on white? with negate light pixels are walls — "
+            "upload without negate"
+        )
+    return (
+        "; it looks inverted: white walls on black? upload with negate "
+        "(negate: 1 in the YAML, or the form's negate)"
+    )
+
+
+def _grey_hint(data: bytes, rule: ImageRule) -> str:
+    """ ", 62 % of the pixels are unknown ..." when many pixels are grey between the
+    thresholds (a photo of grey paper): the simulator takes them as wall."""
+    try:
+        grey, alpha = _decode(data)
+    except WorldError:
+        return ""
+    darkness = grey if rule.negate else 255 - grey
+    if alpha is not None:
+        darkness = (darkness.astype(np.uint16) * alpha // 255).astype(np.uint8)
+    between = (darkness >= rule.free_thresh * 255.0) & (darkness <= rule.occupied_thresh * 255.0)
+    share = float(between.mean())
+    if share < 0.1:
+        return ""
+    return (
+        f"; {share * 100:.0f} % of the pixels are grey between free_thresh and "
+        "occupied_thresh (unknown), which the simulator takes as wall — raise free_thresh "
+        "if the floor is grey paper"
+    )
 
 
 def load_world(yaml_path: str | Path, *, robot_radius_m: float = DEFAULT_ROBOT_RADIUS_M) -> World:
@@ -220,16 +345,7 @@ def load_world(yaml_path: str | Path, *, robot_radius_m: float = DEFAULT_ROBOT_R
     except (OSError, UnicodeDecodeError) as exc:
         raise WorldError(f"{path}: cannot read the world YAML ({exc})") from exc
     try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise WorldError(f"{path}: not valid YAML ({exc}); see sim_worlds/README.md") from exc
-    if not isinstance(doc, dict):
-        raise WorldError(
-            f"{path}: a world YAML must be a mapping with the fields image, resolution, origin "
-            "(and optionally negate, occupied_thresh, free_thresh, start)"
-        )
-    try:
-        return _world_from_yaml_doc(doc, path, robot_radius_m)
+        return _world_from_map_yaml(read_map_yaml(text), path, robot_radius_m)
     except WorldError as exc:
         raise WorldError(f"{path}: {exc}") from exc
 
@@ -258,15 +374,17 @@ def check_start(world: World, start: Pose, robot_radius_m: float = DEFAULT_ROBOT
 
 def world_to_yaml(world: World, image_name: str) -> str:
     """Return the YAML that :func:`load_world` reads back into ``world`` (with its image saved
-    as ``image_name`` by :func:`world_to_png`), e.g. to store an uploaded world."""
+    as ``image_name`` by :func:`world_to_png`), e.g. to store an uploaded world.
+
+    The saved image is the walls in black on white, read with map_server's defaults;
+    ``source_rule`` keeps the rule the world's own image was read with (``world.rule``)."""
     doc = {
         "image": image_name,
         "resolution": float(world.resolution_m),
         "origin": [float(world.origin[0]), float(world.origin[1]), 0.0],
-        "negate": 0,
-        "occupied_thresh": DEFAULT_OCCUPIED_THRESH,
-        "free_thresh": DEFAULT_FREE_THRESH,
+        **ImageRule().as_yaml(),  # the black-on-white PNG's: 0 is wall, 255 floor
         "start": [round(float(v), 6) for v in world.start],
+        "source_rule": world.rule.as_yaml(),
     }
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
 
@@ -350,46 +468,100 @@ def _grey_and_alpha(image: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
     return grey, None
 
 
-def _walls(
-    grey: np.ndarray, alpha: np.ndarray | None, *, negate: bool, occupied_thresh: float
-) -> np.ndarray:
+def _walls(grey: np.ndarray, alpha: np.ndarray | None, rule: ImageRule) -> np.ndarray:
     """ROS map_server's rule in integers: occupancy p = (255 - v) / 255 (v / 255 with
-    ``negate``), times alpha / 255 over free space; a wall where p > ``occupied_thresh``."""
-    darkness = grey if negate else 255 - grey  # uint8, one plane
+    ``negate``), times alpha / 255 over free space; floor where p < ``free_thresh``, and
+    wall everywhere else: occupied and unknown pixels alike (see :class:`ImageRule`)."""
+    darkness = grey if rule.negate else 255 - grey  # uint8, one plane
     if alpha is None:
-        return darkness > occupied_thresh * 255.0
-    # p * 255 * 255 = darkness * alpha, exact in uint16
-    return darkness.astype(np.uint16) * alpha > occupied_thresh * 255.0 * 255.0
+        walls = darkness < rule.free_thresh * 255.0  # the floor, inverted in place below
+    else:
+        # p * 255 * 255 = darkness * alpha, exact in uint16
+        walls = darkness.astype(np.uint16) * alpha < rule.free_thresh * 255.0 * 255.0
+    np.logical_not(walls, out=walls)
+    return walls
 
 
 # --- YAML -------------------------------------------------------------------------------------
 
 
-def _world_from_yaml_doc(doc: dict[str, Any], path: Path, robot_radius_m: float) -> World:
-    """Validate the YAML fields one by one (naming the field) and build the world."""
-    image_field = _field(doc, "image", str, "a file name such as maze.png")
-    resolution_m = _number_field(doc, "resolution", "metres per pixel, e.g. 0.01")
-    _check_resolution("YAML field resolution", resolution_m)
-    origin = _vector_field(doc, "origin", 3, "[x, y, yaw] of the lower-left pixel, e.g. [0, 0, 0]")
-    if abs(origin[2]) > 1e-9:
+@dataclass(frozen=True)
+class MapYaml:
+    """A world YAML's fields: ROS map_server's plus our ``start``; None where it leaves one out."""
+
+    image: str | None
+    resolution_m: float | None
+    origin: tuple[float, float] | None
+    rule: ImageRule  # map_server's defaults for what it leaves out
+    start: Pose | None
+    # A stored upload's: the rule its user's image was read with (see world_to_yaml).
+    source_rule: ImageRule | None = None
+
+
+def read_map_yaml(text: str) -> MapYaml:
+    """Parse a world YAML and check every field it has, naming the one that is wrong
+    ("YAML field resolution should be ..."); a field it leaves out is None (the caller
+    decides whether it needs it) or, for negate and the thresholds, map_server's default."""
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
         raise WorldError(
-            f"YAML field origin has yaw {origin[2]:g}; rotated maps are not supported — "
-            "rotate the image instead and set yaw to 0"
-        )
-    negate = _negate_field(doc)
-    occupied_thresh = _number_field(doc, "occupied_thresh", "0.65", DEFAULT_OCCUPIED_THRESH)
-    free_thresh = _number_field(doc, "free_thresh", "0.196", DEFAULT_FREE_THRESH)
-    mode = doc.get("mode", "trinary")
-    if mode not in ("trinary", "scale"):
+            f"not valid YAML ({exc}) — a world YAML is lines of `key: value` "
+            "(see docs/formats.md, or a bundled one in sim_worlds/)"
+        ) from exc
+    if not isinstance(doc, dict):
         raise WorldError(
-            f"YAML field mode is {mode!r}; only trinary and scale are supported — "
-            "use mode: trinary (or leave it out)"
+            "a world YAML must be a mapping with the fields image, resolution, origin "
+            "(and optionally negate, occupied_thresh, free_thresh, mode, start)"
         )
+    image = _field(doc, "image", str, "a file name such as maze.png", None)
+    resolution_m = _number_field(doc, "resolution", "metres per pixel, e.g. 0.01", None)
+    if resolution_m is not None:
+        _check_resolution("YAML field resolution", resolution_m)
+    origin: tuple[float, float] | None = None
+    if doc.get("origin") is not None:
+        x, y, yaw = _vector_field(
+            doc, "origin", 3, "[x, y, yaw] of the lower-left pixel, e.g. [0, 0, 0]"
+        )
+        if abs(yaw) > 1e-9:
+            raise WorldError(
+                f"YAML field origin has yaw {yaw:g}; rotated maps are not supported — "
+                "rotate the image instead and set yaw to 0"
+            )
+        _check_origin("YAML field origin x", x)
+        _check_origin("YAML field origin y", y)
+        origin = (x, y)
     start: Pose | None = None
     if doc.get("start") is not None:
-        x, y, theta = _vector_field(doc, "start", 3, "[x, y, theta] in metres and radians")
-        start = Pose(x, y, theta)
+        sx, sy, theta = _vector_field(doc, "start", 3, "[x, y, theta] in metres and radians")
+        start = Pose(sx, sy, theta)
+    rule = _rule_fields(doc, "YAML field ")
+    source_rule = None
+    if doc.get("source_rule") is not None:
+        stored = _field(doc, "source_rule", dict, "a mapping of negate and the thresholds")
+        source_rule = _rule_fields(stored, "YAML field source_rule.")
+    return MapYaml(image, resolution_m, origin, rule, start, source_rule)
 
+
+def _rule_fields(doc: dict[str, Any], label: str) -> ImageRule:
+    mode = doc.get("mode")
+    rule = ImageRule(
+        negate=_negate_field(doc, label),
+        occupied_thresh=_number_field(
+            doc, "occupied_thresh", "0.65", DEFAULT_OCCUPIED_THRESH, label
+        ),
+        free_thresh=_number_field(doc, "free_thresh", "0.196", DEFAULT_FREE_THRESH, label),
+        mode="trinary" if mode is None else mode,
+    )
+    rule.check(label)
+    return rule
+
+
+def _world_from_map_yaml(spec: MapYaml, path: Path, robot_radius_m: float) -> World:
+    """The world a YAML file describes, with the image it names (relative to its folder)."""
+    image_field = _required(spec.image, "image", "a file name such as maze.png")
+    resolution_m = _required(spec.resolution_m, "resolution", "metres per pixel, e.g. 0.01")
+    origin = _required(spec.origin, "origin", "[x, y, yaw] of the lower-left pixel, e.g. [0, 0, 0]")
     image_path = Path(image_field)
     if not image_path.is_absolute():
         image_path = path.parent / image_path
@@ -409,23 +581,30 @@ def _world_from_yaml_doc(doc: dict[str, Any], path: Path, robot_radius_m: float)
     except OSError as exc:
         raise WorldError(f"YAML field image: cannot read {image_path} ({exc})") from exc
     try:
-        _check_thresholds(occupied_thresh, free_thresh)
-    except WorldError as exc:
-        raise WorldError(f"YAML fields occupied_thresh/free_thresh: {exc}") from exc
-    try:
-        return world_from_image(
+        world = world_from_image(
             data,
             name=path.stem,
             resolution_m=resolution_m,
-            origin=(origin[0], origin[1]),
-            start=start,
-            negate=negate,
-            occupied_thresh=occupied_thresh,
-            free_thresh=free_thresh,
+            origin=origin,
+            start=spec.start,
+            negate=spec.rule.negate,
+            occupied_thresh=spec.rule.occupied_thresh,
+            free_thresh=spec.rule.free_thresh,
+            mode=spec.rule.mode,
             robot_radius_m=robot_radius_m,
         )
     except WorldError as exc:
         raise WorldError(f"{image_field}: {exc}") from exc
+    return world if spec.source_rule is None else replace(world, rule=spec.source_rule)
+
+
+_V = TypeVar("_V")
+
+
+def _required(value: _V | None, key: str, hint: str) -> _V:
+    if value is None:
+        raise WorldError(f"YAML field {key} is missing — add it ({hint})")
+    return value
 
 
 _MISSING = object()
@@ -446,10 +625,14 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _number_field(doc: dict[str, Any], key: str, hint: str, default: Any = _MISSING) -> float:
+def _number_field(
+    doc: dict[str, Any], key: str, hint: str, default: Any = _MISSING, label: str = "YAML field "
+) -> Any:
     value = _field(doc, key, object, hint, default)
+    if value is None:
+        return None
     if not _is_number(value):
-        raise WorldError(f"YAML field {key} should be a number ({hint}), got {value!r}")
+        raise WorldError(f"{label}{key} should be a number ({hint}), got {value!r}")
     return float(value)
 
 
@@ -460,13 +643,13 @@ def _vector_field(doc: dict[str, Any], key: str, length: int, hint: str) -> list
     return [float(v) for v in value]
 
 
-def _negate_field(doc: dict[str, Any]) -> bool:
+def _negate_field(doc: dict[str, Any], label: str = "YAML field ") -> bool:
     value = doc.get("negate", 0)
     if value is None:
         return False
     if isinstance(value, bool) or (isinstance(value, int) and value in (0, 1)):
         return bool(value)
-    raise WorldError(f"YAML field negate should be 0 or 1, got {value!r}")
+    raise WorldError(f"{label}negate should be 0 or 1, got {value!r}")
 
 
 def _check_number(label: str, value: float, *, positive: bool = False) -> None:
@@ -487,17 +670,6 @@ def _check_origin(label: str, value: float) -> None:
     if not _is_number(value) or abs(value) > MAX_ORIGIN_M:
         raise WorldError(
             f"{label} must be a number of metres within ±{MAX_ORIGIN_M:g}, got {value!r}"
-        )
-
-
-def _check_thresholds(occupied_thresh: float, free_thresh: float) -> None:
-    for label, value in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
-        if not _is_number(value) or not 0.0 <= value <= 1.0:
-            raise WorldError(f"{label} must be a probability between 0 and 1, got {value!r}")
-    if free_thresh > occupied_thresh:
-        raise WorldError(
-            f"free_thresh {free_thresh:g} is above occupied_thresh {occupied_thresh:g} — "
-            "free_thresh must be the smaller one (ROS defaults: 0.196 and 0.65)"
         )
 
 

@@ -33,6 +33,7 @@ from backend.service.robot_targets import (
     RobotTargets,
     WrongTokenBrake,
     unreachable_text,
+    wrong_token_text,
 )
 from tests.support.agent_peers import Script, fake_agent
 
@@ -352,7 +353,7 @@ def test_wrong_tokens_are_answered_ever_more_slowly_and_one_at_a_time(tmp_path: 
             assert time.monotonic() - t0 >= delay_s
             assert reply.status_code == 502 and agent.accepted == n
             detail = reply.json()["detail"]
-            assert "refused the connection: wrong token" in detail
+            assert detail == wrong_token_text("127.0.0.1", agent.port, delay_s)
             assert f"this one after {delay_s:g} s" in detail
 
         # While the third guess waits its 2 s, no other attempt on the host is made.

@@ -24,9 +24,11 @@ import hardware_sim  # noqa: E402
 
 
 class InProcessAgent:
-    """A real agent server object with simulated hardware, on a thread of this process."""
+    """A real agent server object with simulated hardware, on a thread of this process;
+    on ``port``, or on a free one (an agent that comes back after a crash takes the port
+    of the one before)."""
 
-    def __init__(self, token: str, world: str = "arena", **settings: Any) -> None:
+    def __init__(self, token: str, world: str = "arena", *, port: int = 0, **settings: Any) -> None:
         overrides = {
             "token": token,
             "hardware": "sim",
@@ -38,7 +40,7 @@ class InProcessAgent:
         self.config = agent_config.load_config(None, overrides)
         self.hardware = hardware_sim.SimHardware(self.config)
         self.agent = agent_server.Agent(self.hardware, self.config)
-        self.port = self.agent.bind("127.0.0.1", 0)
+        self.port = self.agent.bind("127.0.0.1", port)
         self._thread = threading.Thread(target=self.agent.serve_forever, daemon=True)
         self._thread.start()
 

@@ -40,3 +40,18 @@ def test_an_unknown_log_level_is_refused() -> None:
     with pytest.raises(SystemExit):
         build_parser().parse_args(["serve", "--log-level", "chatty"])
     assert "debug" in serve.LOG_LEVELS
+
+
+def test_the_idle_pause_is_set_on_the_command_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    served: list[Any] = []
+    monkeypatch.setattr(uvicorn, "run", lambda app, **kwargs: served.append(app))
+    monkeypatch.setattr(logging, "basicConfig", lambda **kwargs: None)
+    assert main(["serve", "--data-dir", str(tmp_path / "data"), "--idle-pause-s", "30"]) == 0
+    assert served[0].state.settings.idle_pause_s == 30.0
+    assert main(["serve", "--data-dir", str(tmp_path / "data"), "--idle-pause-s", "0"]) == 0
+    assert served[1].state.settings.idle_pause_s == 0.0  # never
+    assert main(["serve", "--data-dir", str(tmp_path / "data")]) == 0
+    assert served[2].state.settings.idle_pause_s == 600.0  # ten minutes by default
+    assert main(["serve", "--data-dir", str(tmp_path / "data"), "--idle-pause-s", "-5"]) == 2

@@ -13,7 +13,9 @@ from fastapi.testclient import TestClient
 from backend.export.map_files import FILE_NAMES
 from backend.service.app import create_app
 from backend.service.config import ServiceSettings
-from backend.service.routes_sessions import DOWNLOADS
+from backend.service.routes_sessions import DOWNLOADS, SessionOut, panel_reason
+from backend.service.session_state import FinishReason, SessionState
+from backend.service.storage import SessionRecord
 
 LOOPBACK_URL = "http://127.0.0.1"  # the service answers loopback host names only
 
@@ -289,9 +291,109 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
         "/api/sessions",
         "/api/sessions/{session_id}",
         "/api/sessions/{session_id}/control",
+        "/api/sessions/{session_id}/thumbnail.png",
         "/api/sessions/{session_id}/{file_name}",
         "/api/logs",
     ):
         assert path in spec["paths"], path
     assert "SessionIn" in spec["components"]["schemas"]
     assert client.get("/docs").status_code == 200
+
+
+def test_a_session_row_says_what_the_sessions_panel_shows(client: TestClient) -> None:
+    recorded = create(client, max_steps=4)
+    info = client.get(f"/api/sessions/{recorded}").json()
+    assert (info["source"], info["viewers"], info["reason"]) == ("sim", 0, None)
+    assert info["thumbnail_url"].startswith(f"/api/sessions/{recorded}/thumbnail.png?v=")
+    before = info["thumbnail_url"]
+    control(client, recorded, "start")
+    info = wait_for(client, recorded, "finished")
+    assert info["reason"] == info["finish_reason"] == "step limit"
+    assert info["thumbnail_url"] != before  # the picture has changed: so has its address
+    assert client.get(info["thumbnail_url"]).status_code == 200
+    log = client.get(f"/api/sessions/{recorded}/log.jsonl").content
+    log_id = client.post("/api/logs", files={"log": ("run.jsonl", log)}).json()["id"]
+    replay = create(client, world_id=None, log_id=log_id, max_steps=100)
+    assert client.get(f"/api/sessions/{replay}").json()["source"] == "log"
+    control(client, replay, "start")
+    info = wait_for(client, replay, "finished")
+    assert info["finish_reason"] == info["stats"]["finish_reason"] == "end of log"
+    assert info["reason"] == "end of log" and info["error"] is None
+    listed = {s["id"]: s for s in client.get("/api/sessions").json()}
+    assert listed[replay]["reason"] == "end of log" and listed[recorded]["viewers"] == 0
+
+
+@pytest.mark.parametrize(
+    ("state", "finish_reason", "error", "reason"),
+    [
+        ("created", None, None, None),
+        ("running", None, None, None),
+        ("paused", None, None, None),
+        (
+            "paused",
+            None,
+            "paused: nobody watched it for 10 min",
+            "paused: nobody watched it for 10 min",
+        ),
+        ("finished", "explored", None, "explored"),
+        (
+            "finished",
+            None,
+            "finished before reasons were kept",
+            "finished before reasons were kept",
+        ),
+        ("disconnected", None, "the EV3 stopped answering", "the EV3 stopped answering"),
+        ("failed", None, "RuntimeError: boom", "RuntimeError: boom"),
+    ],
+)
+def test_the_panel_reason_is_one_line_for_each_state(
+    state: str, finish_reason: str | None, error: str | None, reason: str | None
+) -> None:
+    record = SessionRecord(
+        id="0" * 32,
+        world_id="arena",
+        log_id=None,
+        settings={},
+        state=SessionState(state),
+        steps=3,
+        stats={},
+        error=error,
+        snapshot_at=None,
+        created=1.0,
+        updated=2.0,
+        finish_reason=FinishReason(finish_reason) if finish_reason else None,
+    )
+    assert panel_reason(record) == reason
+    assert SessionOut.of(record, None).source == "sim"  # a record from before sources: sim
+
+
+def test_deleting_the_finished_sessions_keeps_the_others(client: TestClient) -> None:
+    data_dir: Path = client.app.state.data_dir  # type: ignore[attr-defined]
+    finished = [create(client, max_steps=3), create(client, max_steps=3)]
+    for session_id in finished:
+        control(client, session_id, "start")
+        wait_for(client, session_id, "finished")
+    running = create(client, max_steps=500, speed=0.001)  # slow: it runs on meanwhile
+    assert control(client, running, "start").json()["state"] == "running"
+    created = create(client)
+    reply = client.delete("/api/sessions", params={"state": "finished"})
+    assert reply.status_code == 200
+    assert reply.json() == {"deleted": finished}  # oldest first
+    for session_id in finished:
+        assert client.get(f"/api/sessions/{session_id}").status_code == 404
+        assert not (data_dir / "sessions" / session_id).exists()
+    assert [s["id"] for s in client.get("/api/sessions").json()] == [running, created]
+    assert client.get(f"/api/sessions/{running}").json()["state"] == "running"
+    assert (data_dir / "sessions" / running / "log.jsonl").is_file()
+    assert client.delete("/api/sessions?state=failed").json() == {"deleted": []}
+    assert client.delete("/api/sessions?state=finished").json() == {"deleted": []}
+
+
+@pytest.mark.parametrize("query", ["", "?state=running", "?state=paused", "?state=everything"])
+def test_deleting_in_bulk_needs_finished_or_failed(client: TestClient, query: str) -> None:
+    session_id = create(client)
+    reply = client.delete(f"/api/sessions{query}")
+    assert reply.status_code == 422
+    detail = reply.json()["detail"]
+    assert "state=finished or state=failed" in detail and "never deleted" in detail
+    assert client.get(f"/api/sessions/{session_id}").status_code == 200

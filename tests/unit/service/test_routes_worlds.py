@@ -1,6 +1,7 @@
 import io
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -213,3 +214,152 @@ def test_a_declared_oversized_upload_is_refused_before_reading(client: TestClien
         },
     )
     assert reply.status_code == 413 and "limit" in reply.json()["detail"]
+
+
+# --- map_server YAML and fields: negate, thresholds, mode ----------------------------------------
+
+
+def files_with_yaml(pixels: np.ndarray, yaml_text: str) -> dict:
+    return {
+        "image": ("maze.png", png(pixels), "image/png"),
+        "yaml": ("maze.yaml", yaml_text.encode(), "application/yaml"),
+    }
+
+
+def uploaded(client: TestClient, reply: Any) -> dict:
+    assert reply.status_code == 201, reply.text
+    return client.get(f"/api/worlds/{reply.json()['id']}").json()
+
+
+def test_bundled_worlds_show_map_servers_defaults(client: TestClient) -> None:
+    for world in client.get("/api/worlds").json():
+        assert (world["negate"], world["occupied_thresh"], world["free_thresh"]) == (
+            False,
+            0.65,
+            0.196,
+        )
+        assert world["mode"] == "trinary"
+
+
+def test_a_yaml_gives_resolution_origin_negate_thresholds_and_mode(client: TestClient) -> None:
+    text = (
+        "image: elsewhere/map.pgm\nresolution: 0.02\norigin: [-1.0, 0.5, 0.0]\nnegate: 1\n"
+        "occupied_thresh: 0.7\nfree_thresh: 0.3\nmode: scale\n"
+    )
+    world = uploaded(client, client.post("/api/worlds", files=files_with_yaml(255 - room(), text)))
+    assert world["resolution_m"] == 0.02
+    assert world["origin"] == [-1.0, 0.5]
+    assert (world["negate"], world["occupied_thresh"], world["free_thresh"]) == (True, 0.7, 0.3)
+    assert world["mode"] == "scale"
+    walls = np.asarray(Image.open(io.BytesIO(client.get(world["image_url"]).content)))
+    assert np.array_equal(walls == 0, room() == 0)  # stored black on white, whatever negate
+
+
+def test_form_fields_override_the_yaml(client: TestClient) -> None:
+    text = "resolution: 0.05\norigin: [3.0, 4.0, 0.0]\nnegate: 1\nstart: [4.5, 5.0, 0.0]\n"
+    data = {
+        "resolution": "0.01",
+        "origin_x": "0",
+        "origin_y": "0",
+        "negate": "0",
+        "free_thresh": "0.25",
+        "start_x": "0.3",
+        "start_y": "0.2",
+    }
+    reply = client.post("/api/worlds", files=files_with_yaml(room(), text), data=data)
+    world = uploaded(client, reply)
+    assert world["resolution_m"] == 0.01 and world["origin"] == [0.0, 0.0]
+    assert (world["negate"], world["free_thresh"]) == (False, 0.25)
+    assert world["start"] == pytest.approx([0.3, 0.2, 0.0])
+
+
+def test_a_yaml_without_resolution_or_origin_takes_them_from_the_fields(
+    client: TestClient,
+) -> None:
+    data = {"resolution": "0.02", "origin_x": "1", "origin_y": "2"}
+    reply = client.post("/api/worlds", files=files_with_yaml(room(), "negate: 0\n"), data=data)
+    world = uploaded(client, reply)
+    assert world["resolution_m"] == 0.02 and world["origin"] == [1.0, 2.0]
+
+
+def test_negate_field_reads_an_inverted_maze(client: TestClient) -> None:
+    files = {"image": ("inverted.png", png(255 - room()), "image/png")}
+    refused = client.post("/api/worlds", files=files)
+    assert refused.status_code == 422
+    detail = refused.json()["detail"]
+    assert "no free space wide enough" in detail
+    assert "it looks inverted: white walls on black? upload with negate" in detail
+    assert len(client.get("/api/worlds").json()) == len(BUNDLED)
+    world = uploaded(client, client.post("/api/worlds", files=files, data={"negate": "true"}))
+    assert world["negate"] is True
+    walls = np.asarray(Image.open(io.BytesIO(client.get(world["image_url"]).content)))
+    assert np.array_equal(walls == 0, room() == 0)
+
+
+def test_grey_between_the_thresholds_is_wall_and_free_thresh_makes_it_floor(
+    client: TestClient,
+) -> None:
+    pixels = room()
+    pixels[10:30, 30:50] = 150  # occupancy 0.41: unknown by map_server's defaults
+    world = uploaded(client, client.post("/api/worlds", files={"image": ("g.png", png(pixels))}))
+    walls = np.asarray(Image.open(io.BytesIO(client.get(world["image_url"]).content))) == 0
+    assert walls[10:30, 30:50].all()
+    reply = client.post(
+        "/api/worlds", files={"image": ("g.png", png(pixels))}, data={"free_thresh": "0.5"}
+    )
+    lenient = uploaded(client, reply)
+    walls = np.asarray(Image.open(io.BytesIO(client.get(lenient["image_url"]).content))) == 0
+    assert not walls[10:30, 30:50].any()
+    assert lenient["free_thresh"] == 0.5
+
+
+def test_stored_worlds_keep_their_rule_after_a_restart(tmp_path: Path) -> None:
+    files = {"image": ("inverted.png", png(255 - room()), "image/png")}
+    data = {"negate": "1", "occupied_thresh": "0.8", "free_thresh": "0.1"}
+    with TestClient(create_app(tmp_path / "data"), base_url=LOOPBACK_URL) as c:
+        world_id = c.post("/api/worlds", files=files, data=data).json()["id"]
+    with TestClient(create_app(tmp_path / "data"), base_url=LOOPBACK_URL) as c:
+        world = c.get(f"/api/worlds/{world_id}").json()
+    assert (world["negate"], world["occupied_thresh"], world["free_thresh"]) == (True, 0.8, 0.1)
+
+
+@pytest.mark.parametrize(
+    ("yaml_text", "data", "words"),
+    [
+        (None, {"occupied_thresh": "1.5"}, "occupied_thresh must be a probability between 0 and 1"),
+        (None, {"free_thresh": "-0.1"}, "free_thresh must be a probability between 0 and 1"),
+        (None, {"free_thresh": "nan"}, "free_thresh must be a probability"),
+        (None, {"free_thresh": "0.7"}, "free_thresh 0.7 is not below occupied_thresh 0.65"),
+        (None, {"free_thresh": "0.5", "occupied_thresh": "0.5"}, "free_thresh 0.5 is not below"),
+        (None, {"free_thresh": "lots"}, "free_thresh"),
+        (None, {"negate": "maybe"}, "negate"),
+        ("resolution: 0.01\norigin: [0, 0, 0]\nfree_thresh: 0.9\n", {}, "YAML field free_thresh"),
+        ("resolution: 0.01\norigin: [0, 0, 0]\n", {"occupied_thresh": "0.1"}, "free_thresh"),
+        ("resolution: 0.01\norigin: [0, 0, 0]\nnegate: 2\n", {}, "YAML field negate"),
+        ("resolution: 0.01\norigin: [0, 0, 0]\nmode: raw\n", {}, "YAML field mode"),
+        ("resolution: fine\norigin: [0, 0, 0]\n", {}, "YAML field resolution"),
+        ("origin: [0, 0, 0]\n", {}, "resolution is missing"),
+        ("resolution: 0.01\norigin: [0, 0]\n", {}, "YAML field origin"),
+        ("resolution: 0.01\norigin: [0, 0, 0]\n\tbad: [\n", {}, "not valid YAML"),
+        ("just a line of text\n", {}, "must be a mapping"),
+    ],
+)
+def test_bad_rules_are_422_naming_the_field_and_nothing_is_stored(
+    client: TestClient, yaml_text: str | None, data: dict, words: str
+) -> None:
+    files = {"image": ("room.png", png(room()), "image/png")}
+    if yaml_text is not None:
+        files = files_with_yaml(room(), yaml_text)
+    reply = client.post("/api/worlds", files=files, data=data)
+    assert reply.status_code == 422, reply.text
+    assert words in reply.json()["detail"]
+    assert len(client.get("/api/worlds").json()) == len(BUNDLED)
+    assert list((client.app.state.data_dir / "worlds").iterdir()) == []  # type: ignore[attr-defined]
+
+
+def test_a_yaml_sent_as_the_image_is_told_where_it_belongs(client: TestClient) -> None:
+    text = b"image: map.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n"
+    reply = client.post("/api/worlds", files={"image": ("map.yaml", text, "application/yaml")})
+    assert reply.status_code == 415
+    detail = reply.json()["detail"]
+    assert "map_server YAML, not an image" in detail and "yaml file" in detail

@@ -171,8 +171,9 @@ def test_teleop_moves_the_true_pose(manager: SessionManager) -> None:
     start = link.ev3.true_pose  # type: ignore[attr-defined]
     session.step_blocking()
     session.teleop("forward")
-    session.teleop("w")
+    session.teleop("w")  # replaces the forward waiting: one command waits at most
     session.step_blocking()
+    session.teleop("w")
     session.step_blocking()
     moved = link.ev3.true_pose  # type: ignore[attr-defined]
     assert math.hypot(moved.x - start.x, moved.y - start.y) == pytest.approx(0.1, abs=0.02)
@@ -221,7 +222,7 @@ def test_the_session_log_replays_to_the_same_map(manager: SessionManager) -> Non
     assert replay.config.policy is None
     for _ in range(12):
         replay.step_blocking()
-    assert (replay.state, replay.stats()["finish_reason"]) == ("finished", "log ended")
+    assert (replay.state, replay.stats()["finish_reason"]) == ("finished", "end of log")
     assert replay.steps == 10
     assert replay.error is None  # the normal end of a replay
     np.testing.assert_array_equal(
@@ -285,10 +286,9 @@ class FlakyLink:
 def test_a_lost_robot_disconnects_the_session_and_it_can_go_on(manager: SessionManager) -> None:
     session = arena(manager, policy="teleop", max_steps=50)
     session.source.link = FlakyLink(session.source.link)  # type: ignore[assignment]
-    for _ in range(3):
-        session.teleop("forward")
-    session.step_blocking()
-    session.step_blocking()
+    for _ in range(2):
+        session.teleop("forward")  # one command waits at most: one per step
+        session.step_blocking()
     assert session.state == "disconnected" and "stopped answering" in (session.error or "")
     assert session.steps == 2  # the scan before the failed move counts
     assert manager.storage.get_session(session.id).state == "disconnected"  # type: ignore[union-attr]

@@ -147,3 +147,29 @@ def test_a_version_1_database_is_migrated_and_keeps_its_sessions(tmp_path: Path)
     storage.close()
     db = sqlite3.connect(tmp_path / DB_NAME)
     assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 2
+
+
+def test_a_row_stored_with_the_old_log_ended_reason_still_loads(tmp_path: Path) -> None:
+    session_id = new_id()
+    storage = Storage(tmp_path)
+    storage.add_session(_session(session_id))
+    storage.close()
+    db = sqlite3.connect(tmp_path / DB_NAME)  # as an older version wrote a replay's end
+    db.execute(
+        "UPDATE sessions SET state = 'finished', finish_reason = 'log ended', "
+        """stats_json = '{"steps": 6, "finish_reason": "log ended"}' WHERE id = ?""",
+        (session_id,),
+    )
+    db.commit()
+    db.close()
+
+    storage = Storage(tmp_path)
+    record = storage.get_session(session_id)
+    assert record is not None and record.finish_reason is FinishReason.LOG_ENDED
+    assert record.finish_reason == "end of log" and record.stats["finish_reason"] == "end of log"
+    assert [r.finish_reason for r in storage.list_sessions()] == [FinishReason.LOG_ENDED]
+    storage.update_session(
+        session_id, state=SessionState.FINISHED, finish_reason=record.finish_reason
+    )
+    raw = sqlite3.connect(tmp_path / DB_NAME).execute("SELECT finish_reason FROM sessions")
+    assert raw.fetchone()[0] == "end of log"  # written again under today's name

@@ -19,9 +19,11 @@ from scipy import ndimage
 from backend.sim.world import (
     MAX_IMAGE_BYTES,
     MAX_IMAGE_SIDE_PX,
+    ImageRule,
     World,
     WorldError,
     load_world,
+    read_map_yaml,
     world_from_image,
     world_to_png,
     world_to_yaml,
@@ -266,17 +268,39 @@ def test_negate_makes_light_pixels_walls(tmp_path: Path) -> None:
     assert "inside a wall" in message
 
 
-def test_occupied_thresh_decides_which_grey_is_a_wall(tmp_path: Path) -> None:
+def test_grey_between_the_thresholds_is_unknown_and_the_simulator_makes_it_wall(
+    tmp_path: Path,
+) -> None:
+    """map_server's trinary rule: occupied above occupied_thresh, free below free_thresh,
+    unknown between; only free pixels are floor, so free_thresh decides the walls."""
     pixels = room(100, 80)
-    pixels[10:20, 60:90] = 128  # occupancy (255 - 128) / 255 = 0.498
+    pixels[10:20, 60:90] = 128  # occupancy (255 - 128) / 255 = 0.498: unknown by default
+    pixels[30:40, 60:90] = 210  # occupancy 0.176: free by default
     default = load_world(write_world(tmp_path, pixels, GOOD_YAML))
-    assert not default.occupied[15, 70]
-    low = GOOD_YAML.replace("occupied_thresh: 0.65", "occupied_thresh: 0.4").replace(
-        "free_thresh: 0.196", "free_thresh: 0.1"
+    assert default.occupied[10:20, 60:90].all()
+    assert not default.occupied[30:40, 60:90].any()
+    loose = GOOD_YAML.replace("free_thresh: 0.196", "free_thresh: 0.5")
+    lenient = load_world(write_world(tmp_path, pixels, loose))
+    assert not lenient.occupied[10:20, 60:90].any()  # 0.498 < 0.5: floor
+    assert lenient.occupied.sum() == default.occupied.sum() - 300
+    strict = GOOD_YAML.replace("free_thresh: 0.196", "free_thresh: 0.1")
+    assert load_world(write_world(tmp_path, pixels, strict)).occupied[30:40, 60:90].all()
+    # occupied_thresh tells occupied from unknown, which are both wall: no change here
+    other = GOOD_YAML.replace("occupied_thresh: 0.65", "occupied_thresh: 0.3")
+    assert np.array_equal(
+        load_world(write_world(tmp_path, pixels, other)).occupied, default.occupied
     )
-    strict = load_world(write_world(tmp_path, pixels, low))
-    assert strict.occupied[10:20, 60:90].all()
-    assert strict.occupied.sum() == default.occupied.sum() + 300
+
+
+def test_map_server_trinary_pgm_has_its_unknown_as_wall() -> None:
+    """Our own map.pgm (0 occupied, 254 free, 205 unknown) and a ROS map: the unknown
+    outside of the mapped room is wall, so the robot stays where the map knows the floor."""
+    pixels = np.full((80, 120), 205, dtype=np.uint8)  # unknown everywhere
+    pixels[10:70, 10:110] = 0
+    pixels[13:67, 13:107] = 254
+    world = world_from_image(encode(pixels, "PPM"))
+    assert np.array_equal(world.occupied, pixels != 254)
+    assert world.rule == ImageRule()
 
 
 def test_image_path_is_relative_to_the_yaml_folder(
@@ -328,7 +352,13 @@ def test_missing_yaml_field_is_named(tmp_path: Path, field: str) -> None:
         ("negate: 0", "negate: 2", "YAML field negate"),
         ("occupied_thresh: 0.65", "occupied_thresh: high", "YAML field occupied_thresh"),
         ("occupied_thresh: 0.65", "occupied_thresh: 1.5", "occupied_thresh"),
-        ("free_thresh: 0.196", "free_thresh: 0.9", "free_thresh 0.9 is above occupied_thresh"),
+        (
+            "free_thresh: 0.196",
+            "free_thresh: 0.9",
+            "YAML field free_thresh 0.9 is not below occupied_thresh",
+        ),
+        ("free_thresh: 0.196", "free_thresh: 0.65", "free_thresh 0.65 is not below"),
+        ("free_thresh: 0.196", "free_thresh: -0.1", "YAML field free_thresh must be"),
         ("start: [0.5, 0.4, 0.0]", "start: [0.5, 0.4]", "YAML field start"),
         ("start: [0.5, 0.4, 0.0]", "start: [0.5, 0.4, north]", "YAML field start"),
         ("negate: 0", "negate: 0\nmode: raw", "YAML field mode"),
@@ -632,3 +662,102 @@ def test_a_large_image_gets_its_start_from_blocks_of_pixels_where_the_robot_fits
     assert 2.0 <= world.start.x <= 23.0 and 1.0 <= world.start.y <= 5.0
     assert world.clearance_m(world.start.x, world.start.y, search_m=2.0) >= 1.9  # mid-room
     assert abs(world.start.x - 12.5) < 0.5 and abs(world.start.y - 3.0) < 0.1
+
+
+# --- map_server's rule: negate, thresholds, the inverted hint -----------------------------------
+
+
+def test_read_map_yaml_checks_the_fields_it_has_and_leaves_the_rest_none() -> None:
+    spec = read_map_yaml("resolution: 0.05\nnegate: 1\nfree_thresh: 0.25\nmode: scale\n")
+    assert spec.image is None and spec.origin is None and spec.start is None
+    assert spec.resolution_m == 0.05
+    assert spec.rule == ImageRule(negate=True, occupied_thresh=0.65, free_thresh=0.25, mode="scale")
+    full = read_map_yaml(GOOD_YAML)
+    assert (full.image, full.origin, full.start) == ("w.png", (0.0, 0.0), Pose(0.5, 0.4, 0.0))
+    assert full.rule == ImageRule() and full.source_rule is None
+    for text, words in [
+        ("resolution: [unclosed", "not valid YAML"),
+        ("- a\n- list\n", "must be a mapping"),
+        (
+            "occupied_thresh: 0.3\nfree_thresh: 0.3\n",
+            "free_thresh 0.3 is not below occupied_thresh",
+        ),
+        ("occupied_thresh: 1.2\n", "YAML field occupied_thresh must be a probability"),
+        ("negate: yes please\n", "YAML field negate should be 0 or 1"),
+        ("mode: raw\n", "YAML field mode is 'raw'"),
+        ("origin: [0, 0, 1]\n", "rotated maps are not supported"),
+    ]:
+        with pytest.raises(WorldError, match=words):
+            read_map_yaml(text)
+
+
+def test_mode_scale_gives_the_same_walls_as_trinary(tmp_path: Path) -> None:
+    """In scale mode map_server makes the grey pixels partly occupied; the simulator has
+    no partial walls, so they are wall as in trinary mode."""
+    pixels = room(100, 80)
+    pixels[10:20, 60:90] = 128
+    trinary = load_world(write_world(tmp_path, pixels, GOOD_YAML))
+    scale = load_world(write_world(tmp_path, pixels, GOOD_YAML + "mode: scale\n"))
+    assert np.array_equal(trinary.occupied, scale.occupied)
+    assert scale.rule.mode == "scale"
+
+
+def test_bundled_worlds_have_the_walls_of_the_old_rule_and_map_servers_defaults() -> None:
+    """Their images are black and white: wall where occupancy > occupied_thresh (the rule
+    before unknown pixels became wall) and wall where it is not below free_thresh agree."""
+    for name in BUNDLED:
+        world = load_world(SIM_WORLDS / f"{name}.yaml")
+        grey = np.asarray(Image.open(SIM_WORLDS / f"{name}.png").convert("L"))
+        assert np.array_equal(world.occupied, (255 - grey) / 255 > 0.65), name
+        assert world.rule == ImageRule(), name
+
+
+def inverted_room(cols: int = 100, rows: int = 80) -> bytes:
+    """White walls on black: the thin walls are the only light pixels."""
+    return encode(255 - room(cols, rows))
+
+
+def test_an_inverted_image_is_said_to_look_inverted() -> None:
+    message = image_error(inverted_room())
+    assert "no free space wide enough" in message
+    assert "it looks inverted: white walls on black? upload with negate" in message
+    world = world_from_image(inverted_room(), negate=True)
+    assert np.array_equal(world.occupied, room(100, 80) == 0)
+    assert world.rule.negate
+    # and the other way round: a normal image uploaded with negate
+    assert "upload without negate" in image_error(encode(room(100, 80)), negate=True)
+
+
+def test_an_inverted_image_with_a_start_on_its_dark_floor_is_said_to_look_inverted() -> None:
+    message = image_error(inverted_room(), start=Pose(0.5, 0.4, 0.0))
+    assert "inside a wall" in message and "looks inverted" in message
+
+
+def test_no_inverted_hint_where_inverting_would_not_help() -> None:
+    narrow = room(100, 80)
+    narrow[:, 12:88:8] = 0  # corridors 7 px wide: too narrow either way round
+    message = image_error(encode(narrow))
+    assert "no free space wide enough" in message
+    assert "inverted" not in message
+    assert "inverted" not in image_error(encode(np.zeros((50, 50), dtype=np.uint8)))
+
+
+def test_a_grey_photo_is_told_to_raise_free_thresh() -> None:
+    paper = np.full((80, 100), 170, dtype=np.uint8)  # occupancy 0.33: unknown, so wall
+    paper[:3], paper[-3:], paper[:, :3], paper[:, -3:] = 20, 20, 20, 20
+    message = image_error(encode(paper))
+    assert "all black (no free space)" in message
+    assert "raise free_thresh" in message
+    world = world_from_image(encode(paper), free_thresh=0.4)
+    assert np.array_equal(world.occupied, room(100, 80) == 0)
+
+
+def test_a_saved_world_keeps_the_rule_its_image_was_read_with(tmp_path: Path) -> None:
+    original = world_from_image(inverted_room(), negate=True, occupied_thresh=0.7, free_thresh=0.3)
+    (tmp_path / "up.png").write_bytes(world_to_png(original))
+    text = world_to_yaml(original, "up.png")
+    assert "negate: 0" in text  # the saved PNG is black on white
+    (tmp_path / "up.yaml").write_text(text, encoding="utf-8")
+    loaded = load_world(tmp_path / "up.yaml")
+    assert np.array_equal(loaded.occupied, original.occupied)
+    assert loaded.rule == ImageRule(negate=True, occupied_thresh=0.7, free_thresh=0.3)
