@@ -17,6 +17,11 @@ export interface World {
   start: [number, number, number];
   image_url: string;
   created: number | null;
+  /** How the walls were read from the image (an upload's: the uploaded one), ROS map_server's fields. */
+  negate: boolean;
+  occupied_thresh: number;
+  free_thresh: number;
+  mode: "trinary" | "scale" | string;
 }
 
 /** explore: frontier exploration, done when no reachable frontier is left (the default). */
@@ -40,7 +45,7 @@ export interface SessionInfo {
   world_id: string | null;
   log_id: string | null;
   state: SessionState;
-  /** Why a finished session finished (explored, step limit, stopped, log ended); else null. */
+  /** Why a finished session finished (explored, step limit, stopped, end of log); else null. */
   finish_reason: string | null;
   steps: number;
   settings: {
@@ -61,6 +66,17 @@ export interface SessionInfo {
   saving_map: boolean;
   websocket_url: string;
   downloads: Record<string, string>;
+  /** What the session runs on (older servers: read settings.source). */
+  source?: SessionSource;
+  /** WebSocket viewers attached now. */
+  viewers?: number;
+  /** One line beside the state: why it finished, failed, was disconnected or paused. */
+  reason?: string | null;
+  /** A small PNG of the map (404 while a replay or an EV3 has none yet). */
+  thumbnail_url?: string;
+  /** Unix times of its creation and of its last change. */
+  created?: number;
+  updated?: number;
 }
 
 /** A session that replays a log uploaded with `uploadLog` (or another session's recording). */
@@ -86,6 +102,8 @@ export interface Ev3SessionRequest {
   particles: number;
   max_steps: number;
   rectilinear_walls: boolean;
+  /** A session whose link dropped runs on by itself when it is back (the server's default). */
+  auto_resume?: boolean;
 }
 
 /** GET /api/sessions/{id}/robot: what the brick reports (EV3 sessions only). */
@@ -100,6 +118,33 @@ export interface RobotStatus {
   last_stop_reason: string | null;
   reconnect_count: number;
   bump_count: number;
+}
+
+/**
+ * GET /api/sessions/{id}/history: the session's figures step by step, every column as long as
+ * `steps` (null where unknown: position error and coverage off the simulator, scans per second
+ * of a run rebuilt after a restart). Rows are every `stride`-th step plus the newest.
+ */
+export interface SessionHistory {
+  session: string;
+  /** The session is live: its history may still grow (poll with `since`). */
+  live: boolean;
+  stride: number;
+  max_rows: number;
+  /** The newest step of the whole history, whatever `since` left out; null before the first. */
+  last_step: number | null;
+  steps: number[];
+  robot_time_s: (number | null)[];
+  position_error_m: (number | null)[];
+  effective_sample_size: (number | null)[];
+  /** 0…1 of the reachable floor. */
+  coverage: (number | null)[];
+  scans_per_s: (number | null)[];
+  known_area_m2: (number | null)[];
+  /** The best path's [x, y, theta] at each step (map frame), as the path stands now. */
+  pose: ([number, number, number] | null)[];
+  /** The true [x, y] (map frame) where the observations carry it. */
+  truth: ([number, number] | null)[];
 }
 
 /** A request that failed: `status` is the HTTP status (0: no answer at all). */
@@ -179,17 +224,33 @@ export class Api {
     return this.request("Loading the world", `/api/worlds/${encodeURIComponent(id)}`);
   }
 
-  /** Upload an image (and the optional start pose / resolution); answers the new world's id. */
+  /**
+   * Upload an image, with an optional map_server YAML and form fields (which win over the YAML's);
+   * answers the new world's id.
+   */
   uploadWorld(upload: {
     image: Blob;
     filename: string;
+    yaml?: { file: Blob; filename: string } | null;
     resolution?: number;
+    origin?: [number, number];
+    negate?: boolean;
+    occupiedThresh?: number;
+    freeThresh?: number;
     start?: [number, number, number] | null;
     name?: string;
   }): Promise<{ id: string }> {
     const form = new FormData();
     form.append("image", upload.image, upload.filename);
+    if (upload.yaml) form.append("yaml", upload.yaml.file, upload.yaml.filename);
     if (upload.resolution !== undefined) form.append("resolution", String(upload.resolution));
+    if (upload.origin) {
+      form.append("origin_x", String(upload.origin[0]));
+      form.append("origin_y", String(upload.origin[1]));
+    }
+    if (upload.negate !== undefined) form.append("negate", upload.negate ? "1" : "0");
+    if (upload.occupiedThresh !== undefined) form.append("occupied_thresh", String(upload.occupiedThresh));
+    if (upload.freeThresh !== undefined) form.append("free_thresh", String(upload.freeThresh));
     if (upload.name !== undefined && upload.name !== "") form.append("name", upload.name);
     if (upload.start) {
       form.append("start_x", String(upload.start[0]));
@@ -216,6 +277,27 @@ export class Api {
 
   getSession(id: string): Promise<SessionInfo> {
     return this.request("Loading the session", `/api/sessions/${encodeURIComponent(id)}`);
+  }
+
+  /** Every session the server holds, oldest first (also those restored after a restart). */
+  listSessions(): Promise<SessionInfo[]> {
+    return this.request("Loading the sessions", "/api/sessions");
+  }
+
+  /** Delete a session with its files (a running one is stopped first). */
+  deleteSession(id: string): Promise<void> {
+    return this.request("Deleting the session", `/api/sessions/${encodeURIComponent(id)}`, { method: "DELETE" });
+  }
+
+  /** Delete every finished session; answers the ids deleted. */
+  deleteFinishedSessions(): Promise<{ deleted: string[] }> {
+    return this.request("Deleting the finished sessions", "/api/sessions?state=finished", { method: "DELETE" });
+  }
+
+  /** The session's figures step by step; `since`: only the steps after that one. */
+  getHistory(id: string, since?: number): Promise<SessionHistory> {
+    const query = since === undefined ? "" : `?since=${Math.floor(since)}`;
+    return this.request("Loading the session's history", `/api/sessions/${encodeURIComponent(id)}/history${query}`);
   }
 
   robotStatus(id: string): Promise<RobotStatus> {

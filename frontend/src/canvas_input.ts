@@ -1,5 +1,5 @@
 /**
- * Mouse and touch on the map: wheel zooms at the cursor, dragging pans, the cursor's world
+ * Mouse and touch on the map: wheel or two fingers zoom (pinch), dragging with one pans, the cursor's world
  * coordinates; a tap (a press that barely moves) with a tool on ("Go to", "Measure"), or a
  * shift+click, picks a point of the map frame.
  */
@@ -22,11 +22,27 @@ export interface Picking {
   pick(point: Point, shift: boolean): void;
 }
 
+/** The zoom factor and the pan of a two-finger gesture from its last positions to its new ones. */
+export function pinchStep(
+  before: readonly [Point, Point],
+  after: readonly [Point, Point],
+): { factor: number; anchor: Point; dx: number; dy: number } {
+  const gap = (p: readonly [Point, Point]): number => Math.hypot(p[1].x - p[0].x, p[1].y - p[0].y);
+  const mid = (p: readonly [Point, Point]): Point => ({ x: (p[0].x + p[1].x) / 2, y: (p[0].y + p[1].y) / 2 });
+  const was = mid(before);
+  const now = mid(after);
+  const factor = gap(before) > 1 ? gap(after) / gap(before) : 1;
+  return { factor, anchor: now, dx: now.x - was.x, dy: now.y - was.y };
+}
+
 export function attachCanvasInput(renderer: Renderer, coords: HTMLElement, picking: Picking | null = null): void {
   const canvas = renderer.canvas;
   const view = renderer.view;
-  let drag: { x: number; y: number; id: number; down: Point; shift: boolean } | null = null;
-  const local = (event: MouseEvent): { x: number; y: number } => {
+  /** Where each pointer on the canvas is now (CSS pixels); two of them pinch. */
+  const pointers = new Map<number, Point>();
+  /** The press that may still be a tap: the first pointer, while no second one came. */
+  let press: { id: number; down: Point; shift: boolean } | null = null;
+  const local = (event: MouseEvent): Point => {
     const rect = canvas.getBoundingClientRect();
     return { x: event.clientX - rect.left, y: event.clientY - rect.top };
   };
@@ -44,39 +60,56 @@ export function attachCanvasInput(renderer: Renderer, coords: HTMLElement, picki
   canvas.addEventListener("pointerdown", (event) => {
     if (event.button !== 0) return;
     const p = local(event);
-    drag = { ...p, id: event.pointerId, down: p, shift: event.shiftKey };
+    pointers.set(event.pointerId, p);
     canvas.setPointerCapture(event.pointerId);
     canvas.classList.add("panning");
+    press = pointers.size === 1 ? { id: event.pointerId, down: p, shift: event.shiftKey } : null;
   });
   canvas.addEventListener("pointermove", (event) => {
     const p = local(event);
     coords.textContent = formatPoint(renderer.screenToMap(p));
-    if (drag === null || drag.id !== event.pointerId) return;
-    view.panBy(p.x - drag.x, p.y - drag.y);
-    drag = { ...drag, ...p };
+    const last = pointers.get(event.pointerId);
+    if (last === undefined) return;
+    if (pointers.size === 1) {
+      view.panBy(p.x - last.x, p.y - last.y);
+    } else if (pointers.size === 2) {
+      const [a, b] = [...pointers.entries()];
+      if (a === undefined || b === undefined) return;
+      const before: [Point, Point] = [a[1], b[1]];
+      const after: [Point, Point] = a[0] === event.pointerId ? [p, b[1]] : [a[1], p];
+      const step = pinchStep(before, after);
+      view.panBy(step.dx, step.dy);
+      view.zoomAt(step.anchor, step.factor);
+    }
+    pointers.set(event.pointerId, p);
     renderer.invalidate();
   });
-  const end = (): void => {
-    drag = null;
-    canvas.classList.remove("panning");
+  const end = (event: PointerEvent): void => {
+    pointers.delete(event.pointerId);
+    if (pointers.size === 0) canvas.classList.remove("panning");
   };
   canvas.addEventListener("pointerup", (event) => {
-    const press = drag;
-    end();
-    if (press === null || press.id !== event.pointerId || picking === null) return;
+    const moved = pointers.get(event.pointerId);
+    end(event);
+    const tap = press;
+    if (tap === null || tap.id !== event.pointerId || picking === null) return;
+    press = null;
     const up = local(event);
-    if ((press.shift || picking.active()) && isTap(press.down, up)) {
+    if ((tap.shift || picking.active()) && isTap(tap.down, up)) {
       // a tap does not pan: undo the pixel or two it may have moved
-      if (press.x !== press.down.x || press.y !== press.down.y) {
-        view.panBy(press.down.x - press.x, press.down.y - press.y);
+      if (moved !== undefined && (moved.x !== tap.down.x || moved.y !== tap.down.y)) {
+        view.panBy(tap.down.x - moved.x, tap.down.y - moved.y);
         renderer.invalidate();
       }
-      picking.pick(renderer.screenToMap(press.down), press.shift && !picking.active());
+      picking.pick(renderer.screenToMap(tap.down), tap.shift && !picking.active());
     }
   });
-  canvas.addEventListener("pointercancel", end);
+  canvas.addEventListener("pointercancel", (event) => {
+    end(event);
+    press = null;
+  });
   canvas.addEventListener("pointerleave", () => {
-    if (drag === null) coords.textContent = "";
+    if (pointers.size === 0) coords.textContent = "";
   });
   canvas.addEventListener("dblclick", () => renderer.fit());
 }

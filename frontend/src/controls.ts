@@ -1,7 +1,7 @@
 /**
- * The run controls: which buttons make sense in which session state, and keyboard teleop
- * (W/A/S/D and the arrow keys, as in the student project's simulator) that stays out of form
- * fields.
+ * The run controls: which buttons make sense in which session state, and the teleop keys
+ * (W/A/S/D and the arrow keys, as in the student project's simulator; Space stops) with the
+ * tests that keep them out of form fields. Holding them is drive.ts.
  */
 
 import type { ShownState } from "./session_state";
@@ -70,31 +70,4 @@ export function buttonStates(state: ShownState, worldSelected: boolean): ButtonS
     default:
       return { start: worldSelected, pause: false, step: worldSelected, reset: false, startLabel: "Start" };
   }
-}
-
-/**
- * Listen for teleop keys on the page. `send` gets at most one command per `minIntervalMs`
- * (a held key repeats), and only while `enabled()` says so.
- */
-export function listenForKeys(
-  target: Window,
-  enabled: () => boolean,
-  send: (command: TeleopCommand) => void,
-  minIntervalMs = 120,
-): () => void {
-  let last = 0;
-  const onKey = (event: KeyboardEvent): void => {
-    if (event.ctrlKey || event.metaKey || event.altKey) return;
-    if (isFormField(event.target)) return;
-    if (event.key === " " && isActivatable(event.target)) return; // space presses the button
-    const command = keyToCommand(event.key);
-    if (command === null || !enabled()) return;
-    event.preventDefault(); // arrows and space would scroll the page
-    const now = performance.now();
-    if (event.repeat && now - last < minIntervalMs) return;
-    last = now;
-    send(command);
-  };
-  target.addEventListener("keydown", onKey);
-  return () => target.removeEventListener("keydown", onKey);
 }

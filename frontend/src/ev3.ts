@@ -16,6 +16,7 @@ export interface Ev3Ui {
   host: HTMLInputElement;
   port: HTMLInputElement;
   token: HTMLInputElement;
+  autoResume: HTMLInputElement;
   connect: HTMLButtonElement;
   disconnect: HTMLButtonElement;
   status: HTMLElement;
@@ -28,6 +29,8 @@ export interface Ev3Target {
   host: string;
   port: number;
   token: string;
+  /** Run on by itself when a lost link is back. */
+  auto_resume?: boolean;
 }
 
 /** Check the fields; a message in words, or the target. */
@@ -89,6 +92,11 @@ export class Ev3Panel {
     this.updateButtons();
   }
 
+  /** The session's state changed: an error from before it is stale. */
+  clearError(): void {
+    this.showError(null);
+  }
+
   private showError(message: string | null): void {
     this.ui.error.textContent = message ?? "";
     this.ui.error.hidden = message === null;
@@ -99,6 +107,7 @@ export class Ev3Panel {
     this.ui.connect.disabled = connected;
     this.ui.disconnect.disabled = !connected;
     for (const input of [this.ui.host, this.ui.port, this.ui.token]) input.readOnly = connected;
+    this.ui.autoResume.disabled = connected;
   }
 
   private async connect(): Promise<void> {
@@ -111,7 +120,7 @@ export class Ev3Panel {
     this.ui.connect.disabled = true;
     this.ui.status.textContent = `connecting to ${target.host}:${target.port}…`;
     try {
-      const id = await this.onConnect(target);
+      const id = await this.onConnect({ ...target, auto_resume: this.ui.autoResume.checked });
       this.follow(id);
     } catch (error) {
       this.ui.status.textContent = "not connected";

@@ -12,7 +12,8 @@
  * the planned path in the last drawn frame), `goalPathsDrawn` (frames drawn with one),
  * `goToActive` (the "Go to" tool is on), `measureActive`, `measurement` (the measuring tool's
  * distance_m, bearing_deg, dx_m, dy_m, or null), `linkLost` (the robot is drawn stale),
- * `screenOf(x, y)` (where a map-frame point lies on the canvas, CSS pixels from its top-left
+ * `viewScale` (CSS pixels per metre), `scrubPose` (the robot drawn at the step the time
+ * slider picked, or null at the latest), `screenOf(x, y)` (where a map-frame point lies on the canvas, CSS pixels from its top-left
  * corner), and one action, `dropConnection()`, which closes the WebSocket as a network failure
  * would (the dashboard then reconnects and resynchronises from the snapshot).
  *
@@ -26,20 +27,25 @@
 
 import { Api, ApiError, type Policy, type SessionInfo, type World } from "./api";
 import { attachCanvasInput } from "./canvas_input";
-import { listenForKeys, type TeleopCommand } from "./controls";
+import { isFormField, type TeleopCommand } from "./controls";
+import { attachDrivePad, describeDriving, HoldToDrive, listenForDriveKeys } from "./drive";
 import { updateDownloads } from "./downloads";
-import { Ev3Panel, serverSupportsEv3 } from "./ev3";
+import { attachDisclosure, attachDrawer, type Drawer } from "./drawer";
+import { Ev3Panel, type Ev3Target, serverSupportsEv3 } from "./ev3";
 import { checkHealth, showHealth } from "./health";
 import { coordinateText, describeMeasurement } from "./measure";
-import { SessionModel } from "./model";
+import { Polyline, SessionModel } from "./model";
 import { Renderer } from "./renderer";
+import { PlotsPanel } from "./plots";
 import { LogReplay } from "./replay";
 import { RunPanel } from "./run_panel";
 import { SessionController } from "./session_controller";
-import { isActive, stateLabel } from "./session_state";
+import { SessionsPanel } from "./sessions_panel";
+import { isActive, isHalted, type ShownState, stateLabel } from "./session_state";
 import { formatStats, showStats } from "./stats";
 import { describeLink, type LinkState, SessionStream } from "./stream";
 import { browserSurfaces } from "./tile_cache";
+import { pathUpTo, poseAt, TimeSlider, truthUpTo } from "./time_slider";
 import type { Point } from "./view";
 import { WorldPicker } from "./worlds";
 
@@ -89,14 +95,26 @@ class Dashboard {
   readonly worlds: WorldPicker;
   readonly ev3: Ev3Panel;
   readonly replay: LogReplay;
+  readonly sessions: SessionsPanel;
+  readonly drawer: Drawer;
+  readonly plots: PlotsPanel;
+  readonly slider: TimeSlider;
   private shownSeq = -2;
+  /** The state the page last acted on (stale errors clear when it changes). */
+  private lastState: ShownState = "none";
   private tool: MapTool = null;
+  private readonly drive: HoldToDrive;
+  /** When the last frame's teleop report came: its busy time counts on from there. */
+  private teleopSeenAt = 0;
   /** The goal whose outcome the page last told the user about (x, y and status). */
   private toldGoal = "";
 
   private readonly goToButton = byTestId<HTMLButtonElement>("go-to");
   private readonly measureButton = byTestId<HTMLButtonElement>("measure-tool");
   private readonly measureReadout = byId<HTMLElement>("measure-readout");
+  private readonly drivePad = byTestId<HTMLElement>("drive-pad");
+  private readonly linkBanner = byTestId<HTMLElement>("link-banner");
+  private readonly driveStatus = byTestId<HTMLElement>("drive-status");
   private readonly link = byTestId<HTMLElement>("connection");
   private readonly badge = byId<HTMLElement>("state-badge");
   private readonly downloads = byTestId<HTMLElement>("download-menu");
@@ -141,7 +159,10 @@ class Dashboard {
         setHash,
       },
       {
-        changed: () => this.run.update(),
+        changed: () => {
+          this.run.update();
+          this.sessions.markShown(this.controller.id);
+        },
         error: (message) => this.run.showError(message),
         link: (state) => this.showLink(state),
         downloads: (id, available, final) => {
@@ -165,6 +186,31 @@ class Dashboard {
     this.run.onUpdate = () => this.updateTools();
     this.run.onShow = (info) => this.show(info);
 
+    this.sessions = new SessionsPanel(
+      this.api,
+      {
+        panel: byTestId("sessions-panel"),
+        list: byId("session-list"),
+        count: byId("session-count"),
+        deleteFinished: byTestId("sessions-delete-finished"),
+        error: byTestId("sessions-error"),
+      },
+      () => this.worlds.worlds,
+    );
+    this.sessions.onOpen = (info) => {
+      this.drawer.close(); // on a phone: show the map it opened
+      this.open(info);
+    };
+    this.sessions.onDeleted = (id) => {
+      if (this.controller.id === id) this.hide();
+    };
+
+    this.plots = new PlotsPanel(byTestId("plots"), this.api);
+    this.slider = new TimeSlider(byId("time-slider"));
+    this.plots.onHistory = (history) => this.slider.load(history);
+    this.plots.onSeek = (step) => this.slider.seek(step);
+    this.slider.onScrub = (step, index, atEnd) => this.scrubTo(atEnd ? null : index, step);
+
     this.replay = new LogReplay(this.api, {
       form: byId("replay-form"),
       file: byTestId("log-upload"),
@@ -183,22 +229,42 @@ class Dashboard {
         this.renderer.invalidate();
       });
     }
-    listenForKeys(
+    const drive = new HoldToDrive((command) => this.teleop(command), {
+      setTimeout: (work, delayMs) => window.setTimeout(work, delayMs),
+      clearTimeout: (handle) => window.clearTimeout(handle),
+    });
+    this.drive = drive;
+    listenForDriveKeys(
       window,
       () =>
         this.controller.session !== null &&
         (this.controller.settings?.policy === "teleop" || this.model.goal?.status === "driving"),
-      (command) => this.teleop(command),
+      drive,
     );
+    attachDrivePad(
+      {
+        forward: byTestId("drive-forward"),
+        back: byTestId("drive-back"),
+        left: byTestId("drive-left"),
+        right: byTestId("drive-right"),
+        stop: byTestId("drive-stop"),
+      },
+      drive,
+    );
+    this.drawer = attachDrawer(byTestId("drawer-toggle"), byTestId("drawer-close"), byId("drawer-backdrop"), document.body);
+    attachDisclosure(byId("layers-toggle"), byId("layer-toggles").parentElement as HTMLElement, "show-layers");
+    const shortcuts = byTestId<HTMLDialogElement>("shortcuts");
     window.addEventListener("keydown", (event) => {
       if ((event.key === "f" || event.key === "F") && event.target === this.renderer.canvas) this.renderer.fit();
       if (event.key === "Escape" && this.tool !== null) this.setTool(null);
+      if (event.key === "?" && !isFormField(event.target) && !shortcuts.open) shortcuts.showModal();
     });
     this.ev3 = new Ev3Panel(this.api, {
       fields: byId("ev3-fields"),
       host: byTestId("ev3-host"),
       port: byId("ev3-port"),
       token: byId("ev3-token"),
+      autoResume: byTestId("ev3-auto-resume"),
       connect: byTestId("ev3-connect"),
       disconnect: byId("ev3-disconnect"),
       status: byId("ev3-status"),
@@ -215,6 +281,9 @@ class Dashboard {
     updateDownloads(this.downloads, null, false);
     this.run.update();
     this.renderer.start();
+    window.setInterval(() => {
+      if (!this.drivePad.hidden && this.model.stats.teleop?.playing) this.showDriving();
+    }, 250);
   }
 
   async init(): Promise<void> {
@@ -228,19 +297,25 @@ class Dashboard {
     });
     const match = /session=([0-9a-f]+)/.exec(window.location.hash); // before a world is picked
     await this.worlds.load();
+    void this.sessions.refresh();
     if (match?.[1]) {
       try {
-        const info = await this.api.getSession(match[1]);
-        if (info.world_id) {
-          const world = this.worlds.worlds.find((w) => w.id === info.world_id);
-          if (world) this.worlds.select(world);
-        }
-        this.show(info);
+        this.open(await this.api.getSession(match[1]));
       } catch (error) {
         console.warn("the session in the link cannot be shown:", error);
         setHash(null);
       }
     }
+  }
+
+  /** Show a session from the link or the sessions panel, over its world if it has one. */
+  private open(info: SessionInfo): void {
+    const world = info.world_id ? this.worlds.worlds.find((w) => w.id === info.world_id) : undefined;
+    if (world && this.worlds.selected?.id !== world.id) {
+      this.hide(); // picking the world must not let go of the session being opened
+      this.worlds.select(world);
+    }
+    this.show(info);
   }
 
   // ------------------------------------------------------------------ worlds
@@ -276,15 +351,51 @@ class Dashboard {
     this.renderer.view.userMoved = false;
     this.run.showSpeed(this.controller.settings?.speed ?? 0);
     if (this.controller.settings?.source === "ev3" && info.live) this.ev3.follow(info.id);
+    void this.sessions.refresh();
+    this.showPlots();
   }
 
   private hide(): void {
     if (this.controller.settings?.source === "ev3") this.ev3.follow(null);
     this.controller.detach();
+    this.plots.hide();
+    this.slider.clear();
+    this.scrubTo(null);
+    byId("plots-hint").hidden = false;
+  }
+
+  /** The plots follow the shown session: growing while it runs, whole once it has ended. */
+  private showPlots(): void {
+    const session = this.controller.session;
+    if (session === null) return;
+    const state = this.controller.state;
+    byId("plots-hint").hidden = true;
+    void this.plots.show(session.id, session.live && state !== "finished" && state !== "failed");
+  }
+
+  /**
+   * Show the map at a step picked on the time slider: the paths up to it and the robot where it
+   * was (the tiles stay the latest map; no map per step is kept). `index` null: the latest step.
+   */
+  private scrubTo(index: number | null, step: number | null = null): void {
+    this.plots.setCursor(index === null ? null : step);
+    if (index === null) {
+      this.renderer.scrub = null;
+    } else {
+      const history = this.plots.history;
+      const trajectory = new Polyline();
+      const truthPath = new Polyline();
+      const path = pathUpTo(history, index);
+      for (let i = 0; i + 1 < path.length; i += 2) trajectory.push(path[i] as number, path[i + 1] as number);
+      const truth = truthUpTo(history, index);
+      for (let i = 0; i + 1 < truth.length; i += 2) truthPath.push(truth[i] as number, truth[i + 1] as number);
+      this.renderer.scrub = { trajectory, truthPath, pose: poseAt(history, index) };
+    }
+    this.renderer.invalidate();
   }
 
   /** Create a session that drives a real EV3 with the Run panel's policy, and show it. */
-  private async connectEv3(target: { host: string; port: number; token: string }): Promise<string> {
+  private async connectEv3(target: Ev3Target): Promise<string> {
     const { particles, max_steps, rectilinear_walls } = this.run.fields();
     const { id } = await this.api.createSession({
       source: "ev3",
@@ -360,6 +471,9 @@ class Dashboard {
     const drivable = session !== null && session.live && settings?.source !== "log" && isActive(this.controller.state);
     this.goToButton.disabled = !drivable;
     if (!drivable && this.tool === "go-to") this.setTool(null);
+    const teleop = drivable && settings?.policy === "teleop";
+    this.drivePad.hidden = !teleop;
+    if (!teleop) this.drive.cancel();
   }
 
   /** Send the robot to a point of the map frame (REST, so that a refusal says why at once). */
@@ -403,10 +517,57 @@ class Dashboard {
     const settings = this.controller.settings;
     showStats(document, formatStats(model.stats, settings?.max_steps ?? null, model.step));
     this.tellGoal();
+    this.teleopSeenAt = performance.now();
+    if (model.step !== null && !isHalted(model.state)) this.plots.onStep(model.step, model.stats, model.pose, model.truth);
+    this.showDriving();
     if (settings?.source === "ev3") this.ev3.showLink(model.stats.link_connected, model.stats.link_error);
-    const label = stateLabel(model.state, model.stats.finish_reason);
+    const lost = this.showRobotLink();
+    const label = stateLabel(model.state, model.stats.finish_reason) + (lost && model.state === "running" ? " · link lost" : "");
     if (this.badge.textContent !== label) this.badge.textContent = label;
-    if (stateChanged) this.badge.dataset["state"] = model.state;
+    this.badge.dataset["linkLost"] = String(lost);
+    if (stateChanged) {
+      this.badge.dataset["state"] = model.state;
+      // What was wrong before a change of state is stale now (an error of the new state comes
+      // with its record); the first frame of a session shown is no change.
+      if (this.lastState !== "connecting" && this.lastState !== "none") {
+        this.run.showError(this.controller.session?.state === model.state ? this.controller.session.error : null);
+        this.ev3.clearError();
+      }
+      this.lastState = model.state;
+      void this.sessions.refresh();
+      this.showPlots();
+    }
+  }
+
+  /** The drive pad's line: the command playing (its busy time counted on between frames), the next. */
+  private showDriving(): void {
+    const report = this.model.stats.teleop;
+    const busy = report?.playing ? report.busy_s + (performance.now() - this.teleopSeenAt) / 1000 : 0;
+    const text = describeDriving(report ? { ...report, busy_s: busy } : report);
+    if (this.driveStatus.textContent !== text) this.driveStatus.textContent = text;
+  }
+
+  /**
+   * A lost robot link shows where the eye is: a banner over the map and the robot drawn stale.
+   * Returns whether the link is lost.
+   */
+  private showRobotLink(): boolean {
+    const model = this.model;
+    const ev3 = this.controller.settings?.source === "ev3" && this.controller.session?.live === true;
+    const lost = ev3 && (model.state === "disconnected" || model.stats.link_connected === false);
+    if (this.renderer.linkLost !== lost) {
+      this.renderer.linkLost = lost;
+      this.renderer.invalidate();
+    }
+    const why = model.stats.link_error ? `: ${model.stats.link_error}` : "";
+    const text = !lost
+      ? ""
+      : model.state === "disconnected"
+        ? `Robot link lost${why}. The session goes on by itself when the link is back (or press Resume).`
+        : `Robot link lost${why}. Reconnecting…`;
+    if (this.linkBanner.textContent !== text) this.linkBanner.textContent = text;
+    this.linkBanner.hidden = !lost;
+    return lost;
   }
 
   /** The debug hook (see the module comment). */
@@ -473,6 +634,13 @@ class Dashboard {
       },
       get linkLost() {
         return app.renderer.linkLost;
+      },
+      get viewScale() {
+        return app.renderer.view.scale;
+      },
+      get scrubPose() {
+        const pose = app.renderer.scrub?.pose;
+        return pose ? [...pose] : null;
       },
       screenOf(x: number, y: number): { x: number; y: number } {
         return app.renderer.mapToScreen({ x, y });

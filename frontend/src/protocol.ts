@@ -66,10 +66,18 @@ export interface Stats {
   /** EV3 sessions: whether the link to the brick is up, and why not. */
   link_connected?: boolean | null;
   link_error?: string | null;
-  /** Why a finished session finished: explored, step limit, stopped, log ended; else null. */
+  /** Why a finished session finished: explored, step limit, stopped, end of log; else null. */
   finish_reason?: string | null;
   /** The last go-to goal (map frame), or null when none was given since the run began. */
   goal?: GoalReport | null;
+  /** Teleop sessions: the command the robot plays, the one waiting, and how long it has been busy. */
+  teleop?: TeleopReport | null;
+}
+
+export interface TeleopReport {
+  pending: string | null;
+  playing: string | null;
+  busy_s: number;
 }
 
 /** Where a go-to goal stands: `driving` towards it, `arrived`, `unreachable` or `cancelled`. */

@@ -7,7 +7,7 @@
  */
 
 import { GoalLayer } from "./layers/goal_layer";
-import type { Affine, Layer, LayerToggles, LayerView, MapScene } from "./layers/layer";
+import type { Affine, Layer, LayerToggles, LayerView, MapScene, ScrubbedStep } from "./layers/layer";
 import { MeasureLayer } from "./layers/measure_layer";
 import { ParticlesLayer } from "./layers/particles_layer";
 import { odometryPathLayer, trajectoryLayer, truthPathLayer } from "./layers/path_layer";
@@ -39,6 +39,8 @@ export class Renderer {
   readonly measureTool = new MeasureTool();
   /** The robot link is down: the robot is drawn stale. */
   linkLost = false;
+  /** A step picked on the time slider (null: the latest). */
+  scrub: ScrubbedStep | null = null;
   /** Milliseconds the last draws took (a moving average). */
   drawMs = 0;
   /** Milliseconds the last draw took. */
@@ -256,6 +258,7 @@ export class Renderer {
       previewStart: this.previewStart,
       toggles: this.layers,
       linkLost: this.linkLost,
+      scrub: this.scrub,
     };
     const layerView: LayerView = {
       width: view.width,

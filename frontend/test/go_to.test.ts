@@ -7,7 +7,7 @@ import assert from "node:assert/strict";
 import { describe, test } from "node:test";
 
 import { encodeFrame } from "../src/bench";
-import { isTap } from "../src/canvas_input";
+import { isTap, pinchStep } from "../src/canvas_input";
 import { SessionModel } from "../src/model";
 import { decodeFrame, type GoalReport, sectionOf } from "../src/protocol";
 import { describeGoal } from "../src/stats";
@@ -66,5 +66,46 @@ describe("go to", () => {
   test("a press that barely moves is a tap; a drag pans", () => {
     assert.ok(isTap({ x: 10, y: 10 }, { x: 12, y: 13 }));
     assert.ok(!isTap({ x: 10, y: 10 }, { x: 16, y: 10 }));
+  });
+});
+
+describe("pinchStep", () => {
+  test("fingers moving apart zoom in about their midpoint; moving together pans", () => {
+    const spread = pinchStep(
+      [
+        { x: 100, y: 100 },
+        { x: 200, y: 100 },
+      ],
+      [
+        { x: 50, y: 100 },
+        { x: 250, y: 100 },
+      ],
+    );
+    assert.equal(spread.factor, 2);
+    assert.deepEqual(spread.anchor, { x: 150, y: 100 });
+    assert.deepEqual([spread.dx, spread.dy], [0, 0]);
+    const slide = pinchStep(
+      [
+        { x: 0, y: 0 },
+        { x: 10, y: 0 },
+      ],
+      [
+        { x: 5, y: 20 },
+        { x: 15, y: 20 },
+      ],
+    );
+    assert.equal(slide.factor, 1);
+    assert.deepEqual([slide.dx, slide.dy], [5, 20]);
+    const touching = pinchStep(
+      [
+        { x: 1, y: 1 },
+        { x: 1, y: 1 },
+      ],
+      [
+        { x: 1, y: 1 },
+        { x: 50, y: 1 },
+      ],
+    );
+    assert.equal(touching.factor, 1, "no zoom from fingers that started on one spot");
   });
 });

@@ -139,7 +139,7 @@ describe("decodeFrame", () => {
   });
 
   test("a finished session's stats say why it finished; before that, or from an older server, nothing", () => {
-    for (const reason of ["explored", "step limit", "stopped", "log ended", "a reason to come"]) {
+    for (const reason of ["explored", "step limit", "stopped", "end of log", "a reason to come"]) {
       const stats = { steps: 40, finish_reason: reason };
       const frame = decodeFrame(buildFrame(2, { ...META, state: "finished", stats }, []));
       if (frame.type !== "update") throw new Error(`an update frame, not ${frame.type}`);

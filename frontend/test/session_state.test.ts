@@ -51,7 +51,7 @@ describe("session states", () => {
 
   test("the badge names the state, and for a finished session why it finished", () => {
     assert.equal(stateLabel("finished", "explored"), "finished · explored");
-    assert.equal(stateLabel("finished", "log ended"), "finished · log ended");
+    assert.equal(stateLabel("finished", "end of log"), "finished · end of log");
     assert.equal(stateLabel("finished", null), "finished"); // an older server says no reason
     assert.equal(stateLabel("running", null), "running");
     assert.equal(stateLabel("created", "explored"), "created"); // only a finished run has one

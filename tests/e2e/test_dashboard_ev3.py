@@ -27,49 +27,84 @@ TOKEN = "e2e-secret-token"
 AGENT_ARGS = ("--token", TOKEN, "--sim-speed", "50")
 
 
-@pytest.fixture
-def agent_port() -> Iterator[int]:
-    """ev3_agent on the simulated labyrinth, listening on a free port of 127.0.0.1."""
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = int(probe.getsockname()[1])
-    agent = REPO_ROOT / "ev3_agent" / "ev3_agent.py"
-    world = REPO_ROOT / "sim_worlds" / "labyrinth.yaml"
-    process = subprocess.Popen(
-        [
-            sys.executable,
-            str(agent),
-            "--hardware",
-            "sim",
-            "--world",
-            str(world),
-            *AGENT_ARGS,
-            "--port",
-            str(port),
-        ],
-        cwd=REPO_ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    try:
+class Agent:
+    """ev3_agent on the simulated labyrinth, on a fixed port of 127.0.0.1; it can be killed
+    and started again on the same port (as a brick that reboots)."""
+
+    def __init__(self) -> None:
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            self.port = int(probe.getsockname()[1])
+        self.process: subprocess.Popen[str] | None = None
+
+    def start(self) -> None:
+        agent = REPO_ROOT / "ev3_agent" / "ev3_agent.py"
+        world = REPO_ROOT / "sim_worlds" / "labyrinth.yaml"
+        self.process = process = subprocess.Popen(
+            [
+                sys.executable,
+                str(agent),
+                "--hardware",
+                "sim",
+                "--world",
+                str(world),
+                *AGENT_ARGS,
+                "--port",
+                str(self.port),
+            ],
+            cwd=REPO_ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         deadline = time.monotonic() + 30
         assert process.stdout is not None
         while True:
             line = process.stdout.readline()
             if line.startswith("LISTENING"):
-                break
+                return
             if not line and process.poll() is not None:
                 pytest.fail(f"ev3_agent exited with {process.returncode} before listening")
             if time.monotonic() > deadline:
                 pytest.fail("ev3_agent did not start listening within 30 s")
-        yield port
+
+    def kill(self) -> None:
+        if self.process is not None:
+            self.process.kill()
+            self.process.wait(10)
+            self.process = None
+
+    def stop(self) -> None:
+        if self.process is not None:
+            self.process.terminate()
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+            self.process = None
+
+
+@pytest.fixture
+def agent() -> Iterator[Agent]:
+    running = Agent()
+    running.start()
+    try:
+        yield running
     finally:
-        process.terminate()
-        try:
-            process.wait(10)
-        except subprocess.TimeoutExpired:
-            process.kill()
+        running.stop()
+
+
+@pytest.fixture
+def agent_port(agent: Agent) -> int:
+    return agent.port
+
+
+def connect(dashboard: Dashboard, port: int, token: str = TOKEN) -> None:
+    page = dashboard.page
+    page.get_by_test_id("ev3-host").fill("127.0.0.1")
+    page.get_by_test_id("ev3-port").fill(str(port))
+    page.get_by_test_id("ev3-token").fill(token)
+    page.get_by_test_id("ev3-connect").click()
 
 
 def test_connect_drive_and_disconnect_an_ev3(
@@ -120,3 +155,59 @@ def test_connect_drive_and_disconnect_an_ev3(
     expect(connect).to_be_enabled()
     # the browser logs the refused connection's 502 answer itself; nothing else may fail
     assert [e for e in page_errors if "502 (Bad Gateway)" not in e] == []
+
+
+def test_disconnect_lets_the_robot_go_and_connect_works_first_time(
+    dashboard: Dashboard, agent_port: int, page_errors: list[str]
+) -> None:
+    page = dashboard.page
+    dashboard.configure(policy="teleop", max_steps=500, speed="0")
+    connect(dashboard, agent_port)
+    expect(page.locator("#ev3-status")).to_contain_text("connected to 127.0.0.1")
+    first = dashboard.hook("sessionId")
+    page.get_by_test_id("ev3-disconnect").click()
+    dashboard.wait_for("h.state === 'finished'")
+    # at once, not after a background reconnect gives up: the agent is free for a new controller
+    connect(dashboard, agent_port)
+    expect(page.locator("#ev3-status")).to_contain_text("connected to 127.0.0.1")
+    expect(page.get_by_test_id("ev3-error")).to_be_hidden()
+    second = dashboard.hook("sessionId")
+    assert isinstance(second, str) and second != first
+    page.get_by_test_id("start").click()
+    dashboard.wait_for("h.state === 'running'")
+    page.get_by_test_id("drive-forward").click()
+    dashboard.wait_for("h.pose !== null", timeout_ms=20_000)
+    page.get_by_test_id("ev3-disconnect").click()
+    dashboard.wait_for("h.state === 'finished'")
+    assert page_errors == []
+
+
+def test_a_killed_agent_shows_where_the_eye_is_and_the_session_resumes(
+    dashboard: Dashboard, agent: Agent, screenshot: Callable[[str], Path]
+) -> None:
+    page = dashboard.page
+    dashboard.configure(policy="teleop", max_steps=500, speed="0")
+    connect(dashboard, agent.port)
+    expect(page.locator("#ev3-status")).to_contain_text("connected to 127.0.0.1")
+    page.get_by_test_id("start").click()
+    dashboard.wait_for("h.state === 'running'")
+    page.get_by_test_id("drive-forward").click()
+    dashboard.wait_for("h.pose !== null", timeout_ms=20_000)
+    banner = page.get_by_test_id("link-banner")
+    expect(banner).to_be_hidden()
+
+    agent.kill()
+    page.get_by_test_id("drive-forward").click()  # the link finds out when it is used
+    expect(banner).to_be_visible(timeout=20_000)
+    expect(banner).to_contain_text("Robot link lost")
+    dashboard.wait_for("h.linkLost === true")
+    expect(page.locator("#state-badge")).to_have_attribute("data-link-lost", "true")
+    screenshot("link-lost")
+
+    agent.start()  # the brick is back on the same port
+    dashboard.wait_for("h.state === 'running' && h.linkLost === false", timeout_ms=30_000)
+    expect(banner).to_be_hidden()
+    expect(page.get_by_test_id("session-error")).to_be_hidden()
+    step = dashboard.hook("step")
+    page.get_by_test_id("drive-forward").click()
+    dashboard.wait_for(f"h.step > {step}", timeout_ms=20_000)  # it drives again without Resume

@@ -4,7 +4,7 @@
  * `draw(ctx, model, view)` draws it in CSS pixels (the renderer has set the device-pixel scale).
  */
 
-import type { Pose3, SessionModel } from "../model";
+import type { Polyline, Pose3, SessionModel } from "../model";
 import type { WorldPlacement } from "../protocol";
 
 /** The map frame → screen affine: x' = a·x + c·y + e, y' = b·x + d·y + f (CSS pixels). */
@@ -37,6 +37,15 @@ export interface MapScene {
   readonly toggles: LayerToggles;
   /** The robot link is down: the last known pose is stale. */
   readonly linkLost: boolean;
+  /** A step picked on the time slider: the paths up to it and the pose at it; null: the latest. */
+  readonly scrub: ScrubbedStep | null;
+}
+
+/** What the map shows of an earlier step (the tiles stay the latest map: no map per step is kept). */
+export interface ScrubbedStep {
+  readonly trajectory: Polyline;
+  readonly truthPath: Polyline;
+  readonly pose: Pose3 | null;
 }
 
 /** Where and how big the map frame is drawn this frame. */

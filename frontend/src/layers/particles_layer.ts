@@ -19,7 +19,8 @@ export class ParticlesLayer implements Layer {
   readonly name = "particles";
 
   visible(model: MapScene): boolean {
-    return model.toggles.particles && model.session.particles.length >= 4;
+    // the cloud is the latest step's: not drawn at an earlier one
+    return model.toggles.particles && model.session.particles.length >= 4 && model.scrub === null;
   }
 
   draw(ctx: CanvasRenderingContext2D, model: MapScene, view: LayerView): void {

@@ -4,24 +4,24 @@
  * to the last one drawn add nothing, so a 100,000-step path zoomed out is a few thousand segments.
  */
 
-import type { Polyline, SessionModel } from "../model";
+import { Polyline } from "../model";
 import type { Layer, LayerToggles, LayerView, MapScene } from "./layer";
 
 export class PathLayer implements Layer {
   constructor(
     readonly name: string,
     private readonly toggle: keyof LayerToggles,
-    private readonly path: (session: SessionModel) => Polyline,
+    private readonly path: (model: MapScene) => Polyline,
     private readonly colour: string,
     private readonly dash: number[],
   ) {}
 
   visible(model: MapScene): boolean {
-    return model.toggles[this.toggle] && this.path(model.session).length >= 2;
+    return model.toggles[this.toggle] && this.path(model).length >= 2;
   }
 
   draw(ctx: CanvasRenderingContext2D, model: MapScene, view: LayerView): void {
-    const { points, length: count } = this.path(model.session);
+    const { points, length: count } = this.path(model);
     const m = view.m;
     ctx.beginPath();
     let lastX = 0;
@@ -50,6 +50,10 @@ export class PathLayer implements Layer {
   }
 }
 
-export const truthPathLayer = new PathLayer("truth-path", "truth", (s) => s.truthPath, "#15803d", [6, 4]);
-export const odometryPathLayer = new PathLayer("odometry-path", "odometry", (s) => s.odometryPath, "#0e7490", [2, 3]);
-export const trajectoryLayer = new PathLayer("trajectory", "trajectory", (s) => s.trajectory, "#c8102e", []);
+/** No path: dead reckoning is not kept per step, so a scrubbed step shows none. */
+const NONE = new Polyline();
+
+// At a step picked on the time slider, the paths up to that step.
+export const truthPathLayer = new PathLayer("truth-path", "truth", (m) => m.scrub?.truthPath ?? m.session.truthPath, "#15803d", [6, 4]);
+export const odometryPathLayer = new PathLayer("odometry-path", "odometry", (m) => (m.scrub ? NONE : m.session.odometryPath), "#0e7490", [2, 3]);
+export const trajectoryLayer = new PathLayer("trajectory", "trajectory", (m) => m.scrub?.trajectory ?? m.session.trajectory, "#c8102e", []);

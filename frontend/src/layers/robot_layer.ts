@@ -55,6 +55,7 @@ function drawRobot(ctx: CanvasRenderingContext2D, pose: Readonly<Pose3>, view: L
 
 /** The pose the layer draws: the estimate, or the start of a picked world before any session. */
 function shownPose(model: MapScene): Readonly<Pose3> | null {
+  if (model.scrub !== null) return model.scrub.pose;
   if (model.session.pose !== null) return model.session.pose;
   return model.session.sessionId === null && model.world !== null ? model.previewStart : null;
 }
@@ -67,7 +68,7 @@ export class RobotLayer implements Layer {
   }
 
   draw(ctx: CanvasRenderingContext2D, model: MapScene, view: LayerView): void {
-    const stale = model.linkLost && model.session.pose !== null;
+    const stale = model.linkLost && model.session.pose !== null && model.scrub === null;
     drawRobot(ctx, shownPose(model) as Pose3, view, stale ? ROBOT_STYLES.stale : ROBOT_STYLES.estimate);
   }
 }
@@ -76,7 +77,7 @@ export class TruthRobotLayer implements Layer {
   readonly name = "truth-robot";
 
   visible(model: MapScene): boolean {
-    return model.toggles.truth && model.session.truth !== null;
+    return model.toggles.truth && model.session.truth !== null && model.scrub === null;
   }
 
   draw(ctx: CanvasRenderingContext2D, model: MapScene, view: LayerView): void {

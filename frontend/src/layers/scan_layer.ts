@@ -9,7 +9,7 @@ export class ScanLayer implements Layer {
   readonly name = "scan";
 
   visible(model: MapScene): boolean {
-    return model.toggles.scan && model.session.pose !== null && model.session.scan.length > 0;
+    return model.toggles.scan && model.session.pose !== null && model.session.scan.length > 0 && model.scrub === null;
   }
 
   draw(ctx: CanvasRenderingContext2D, model: MapScene, view: LayerView): void {

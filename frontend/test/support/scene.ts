@@ -15,6 +15,7 @@ export function sceneOf(overrides: Partial<MapScene> = {}): MapScene & { session
     previewStart: null,
     toggles: ALL_ON,
     linkLost: false,
+    scrub: null,
     ...overrides,
   } as MapScene & { session: SessionModel };
 }
