@@ -120,9 +120,12 @@ def test_a_finished_replay_runs_again_and_a_picked_world_starts_a_simulator_run(
             created.append(request.post_data_json)
 
     page.on("request", on_request)
-    dashboard.configure(max_steps=15, particles=10)
+    dashboard.configure(max_steps=100, particles=10)  # more than the log has: it ends first
     replay(dashboard, log)
     dashboard.wait_for("h.state === 'finished'", timeout_ms=60_000)
+    # a log played to its end is a normal end, not an error
+    expect(page.locator("#state-badge")).to_have_text("finished · end of log")
+    expect(page.get_by_test_id("session-error")).to_be_hidden()
     first = dashboard.hook("sessionId")
     assert created[0]["source"] == "log" and "rectilinear_walls" not in created[0]
 
