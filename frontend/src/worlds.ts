@@ -85,18 +85,6 @@ function completeUi(ui: WorldsUi): FullUi {
   };
 }
 
-/** A preview pixel (CSS px on a canvas showing the image scaled by `scale`) → world metres. */
-export function previewToWorld(
-  px: number,
-  py: number,
-  scale: number,
-  imageHeightPx: number,
-  resolutionM: number,
-  origin: readonly [number, number] = [0, 0],
-): { x: number; y: number } {
-  return previewToWorldAt(px, py, scale, imageHeightPx, resolutionM, origin);
-}
-
 /** The heading (radians, counter-clockwise from +x, world y up) of a drag on the screen. */
 export function dragHeading(dx: number, dy: number): number {
   return Math.atan2(-dy, dx);
@@ -180,7 +168,7 @@ export class WorldPicker {
     full.yamlClear.addEventListener("click", () => this.clearYaml());
     const placementChanged = (): void => {
       if (this.start !== null && this.picture !== null) {
-        const p = previewToWorld(this.start.px, this.start.py, this.previewScale, this.picture.height, this.resolutionM(), this.origin());
+        const p = previewToWorldAt(this.start.px, this.start.py, this.previewScale, this.picture.height, this.resolutionM(), this.origin());
         this.start = { ...this.start, x: p.x, y: p.y };
       }
       this.drawPreview();
@@ -509,7 +497,7 @@ export class WorldPicker {
     canvas.addEventListener("pointerdown", (event) => {
       if (this.picture === null) return;
       const { px, py } = local(event);
-      const p = previewToWorld(px, py, this.previewScale, this.picture.height, this.resolutionM(), this.origin());
+      const p = previewToWorldAt(px, py, this.previewScale, this.picture.height, this.resolutionM(), this.origin());
       this.start = { ...p, theta: this.start?.theta ?? 0, px, py };
       dragging = true;
       canvas.setPointerCapture(event.pointerId);

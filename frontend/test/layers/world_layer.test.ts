@@ -3,17 +3,7 @@ import { describe, test } from "node:test";
 
 import { recolourWorld, WorldLayer } from "../../src/layers/world_layer";
 import { recordingContext } from "../support/recording_context";
-import { sceneOf, viewOf } from "../support/scene";
-
-const WORLD = {
-  id: "w",
-  image_url: "/w.png",
-  resolution_m: 0.01,
-  origin: [0, 0] as [number, number],
-  width_px: 10,
-  height_px: 10,
-  map_to_world: [0, 0, 0] as [number, number, number],
-};
+import { sceneOf, viewOf, WORLD } from "../support/scene";
 
 describe("WorldLayer", () => {
   test("loads each image once, asks for a frame when it has, then draws it", async () => {

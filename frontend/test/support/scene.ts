@@ -1,6 +1,7 @@
 /** A scene and a view for drawing one layer alone: the identity-like map → screen transform. */
 
 import type { LayerToggles, LayerView, MapScene } from "../../src/layers/layer";
+import type { WorldPlacement } from "../../src/protocol";
 import { SessionModel } from "../../src/model";
 import type { TileSurface } from "../../src/tile_cache";
 
@@ -34,3 +35,14 @@ export function viewOf(redraws: { count: number } = { count: 0 }): LayerView {
     },
   };
 }
+
+/** A 10 × 10 px world at 1 cm/px, in the map frame. */
+export const WORLD: WorldPlacement = {
+  id: "w",
+  image_url: "/w.png",
+  resolution_m: 0.01,
+  origin: [0, 0],
+  width_px: 10,
+  height_px: 10,
+  map_to_world: [0, 0, 0],
+};
