@@ -16,8 +16,10 @@
 * **Intel Research Lab** (CARMEN, 910 scans of 180 beams): the FLASER poses of the
   corrected log are a reference from a well-tuned RBPF, not ground truth. We
   report ATE against it and the relative pose error between consecutive scans
-  (Kümmerle et al. 2009), next to the raw odometry's, for the full 180 beams and
-  for an EV3-like cut (every 10th beam, ranges clipped to 2.5 m).
+  (Kümmerle et al. 2009), next to the raw odometry's (dead reckoning: the log's
+  ODOM increments chained from the first scan; see the note under the table),
+  for the full 180 beams and for an EV3-like cut (every 10th beam, ranges
+  clipped to 2.5 m).
 * **BreezySLAM exp1.dat** (682 beams, no ground truth; full mode only): scans per
   second of the RBPF with 30 particles, filtering a scan only after 0.5 m or
   0.5 rad of travel (GMapping's linearUpdate / angularUpdate), and a picture of
@@ -461,6 +463,46 @@ def reference_in_map_frame(reference: np.ndarray) -> np.ndarray:
     return np.array([relative(first, Pose(*p)) for p in reference], dtype=np.float64)
 
 
+def odometry_as_written(observations: Sequence[Observation], reference: np.ndarray) -> np.ndarray:
+    """The corrected log's own ODOM pose at each scan, ``(K, 3)``, in the log's frame.
+
+    That log re-anchors its ODOM stream at every scan's corrected pose (an ODOM line right
+    after each FLASER, stamped before it, ``backend.logs.carmen``) and continues it with the
+    raw increments, so the pose it holds at scan i is the reference at scan i - 1 moved
+    by one scan's odometry. The reader chains the increments instead; this puts the
+    re-anchoring back, to show what taking the ODOM poses as written would measure.
+    """
+    written = [observations[0].odom]
+    for i in range(1, len(observations)):
+        step = relative(observations[i - 1].odom, observations[i].odom)
+        written.append(compose(Pose(*reference[i - 1]), step))
+    return np.array(written, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class OdometryBaseline:
+    """The Intel table's raw odometry row, and the ATE of the ODOM poses as written."""
+
+    ate_m: float
+    rpe_trans_m: float
+    rpe_rot_rad: float
+    as_written_ate_m: float
+
+
+def intel_odometry_baseline(
+    observations: Sequence[Observation], reference: np.ndarray
+) -> OdometryBaseline:
+    """Dead reckoning (the chained odometry) against the reference poses, both taken
+    relative to their first pose; SE(2)-aligned ATE and consecutive-scan RPE."""
+    ref = reference_in_map_frame(reference)
+    est = dead_reckoning(observations).trajectory[:, 1:]
+    trans, rot = rpe(est, ref)
+    written = reference_in_map_frame(odometry_as_written(observations, reference))
+    return OdometryBaseline(
+        ate_m(est[:, :2], ref[:, :2]), trans, rot, ate_m(written[:, :2], ref[:, :2])
+    )
+
+
 def intel_section(quick: bool) -> list[str]:
     if not INTEL_LOG.exists():
         return ["### Intel Research Lab", "", f"(skipped: {INTEL_LOG} not found)"]
@@ -469,8 +511,7 @@ def intel_section(quick: bool) -> list[str]:
     ref = reference_in_map_frame(reference)
     laser = SlamSettings.for_sensor(sensor)
     cut_sensor, cut = ev3_like_cut(sensor, observations)
-    cases: list[tuple[str, SensorGeometry, list[Observation], dict[str, object] | None]] = [
-        ("raw odometry", sensor, observations, None),
+    cases: list[tuple[str, SensorGeometry, list[Observation], dict[str, object]]] = [
         (
             "single map, 30 particles, 180 beams",
             sensor,
@@ -490,6 +531,7 @@ def intel_section(quick: bool) -> list[str]:
         ),
         ("RBPF, 30 particles, EV3-like cut", cut_sensor, cut, {"particles": 30}),
     ]
+    odometry = intel_odometry_baseline(observations, reference)
     duration_s = observations[-1].t - observations[0].t
     lines = [
         f"### Intel Research Lab (CARMEN, {len(observations)} scans over {duration_s:.0f} s of log, "
@@ -499,24 +541,36 @@ def intel_section(quick: bool) -> list[str]:
         "",
         "| variant | ATE (m) | RPE consecutive, trans (cm) | RPE rot (deg) | scans/s | map memory per particle (KiB) |",
         "|---|---|---|---|---|---|",
+        f"| raw odometry | {odometry.ate_m:.3f} | {100 * odometry.rpe_trans_m:.1f} | "
+        f"{math.degrees(odometry.rpe_rot_rad):.2f} | — | — |",
     ]
     for name, case_sensor, case_obs, overrides in cases:
-        if overrides is None:
-            result = dead_reckoning(case_obs)
-        else:
-            settings = replace(laser, **overrides)  # type: ignore[arg-type]
-            if case_sensor is not sensor:
-                settings = replace(settings, free_range_m=None)
-            result = run_engine(case_sensor, settings, case_obs)
+        settings = replace(laser, **overrides)  # type: ignore[arg-type]
+        if case_sensor is not sensor:
+            settings = replace(settings, free_range_m=None)
+        result = run_engine(case_sensor, settings, case_obs)
         est = result.trajectory[:, 1:]
         trans, rot = rpe(est, ref)
-        sps = "—" if result.engine is None else f"{result.scans_per_second:.0f}"
-        mem = "—" if result.engine is None else f"{result.memory_per_particle_bytes / 1024:.1f}"
         lines.append(
             f"| {name} | {ate_m(est[:, :2], ref[:, :2]):.3f} | {100 * trans:.1f} | "
-            f"{math.degrees(rot):.2f} | {sps} | {mem} |"
+            f"{math.degrees(rot):.2f} | {result.scans_per_second:.0f} | "
+            f"{result.memory_per_particle_bytes / 1024:.1f} |"
         )
+    lines += ["", *odometry_note(odometry)]
     return lines
+
+
+def odometry_note(odometry: OdometryBaseline) -> list[str]:
+    """What the raw odometry row is, and why the log's ODOM poses as written are not it."""
+    return [
+        "Raw odometry is dead reckoning: the ODOM increments between consecutive scans (ODOM "
+        "interpolated at each FLASER time), chained from the first scan and SE(2)-aligned to "
+        "the FLASER poses. This corrected log re-anchors its ODOM stream at every scan's "
+        "corrected pose (an ODOM line right after each FLASER, stamped before it), so its ODOM "
+        "poses taken as written are the reference plus one scan's odometry and score an ATE of "
+        f"{odometry.as_written_ate_m:.3f} m, which measures one scan's odometry error, not "
+        "dead reckoning."
+    ]
 
 
 def breezy_section() -> list[str]:
