@@ -52,6 +52,7 @@ from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.live_map import Call, ChangedTile, LiveMap
 from backend.slam.loop_closure import LoopCloser
+from backend.slam.map_hygiene import CONFIRMED_FACTOR
 from backend.slam.map_rebuild import dense_grid, free_layer_along, hits_along
 from backend.slam.motion_model import OdometryDelta, decompose
 from backend.slam.observation import Observation
@@ -144,7 +145,11 @@ class SlamEngine:
         self._closed: tuple[tuple[int, int], np.ndarray] | None = None  # cached final path
         self._calls: list[Call] = []  # (t, processed step, odometry since it) per update call
         self._call_steps: list[int] = []  # the processed step of each call, for bisecting
-        self._live = LiveMap(s.resolution_m, s.tile_size_cells)
+        self._live = LiveMap(
+            s.resolution_m,
+            s.tile_size_cells,
+            confirmed_log_odds=CONFIRMED_FACTOR * s.occupied_log_odds,  # map hygiene's rule 1
+        )
         self._settled_free = SettledFreeSpace(sensor, s)  # what settle_free_space drew last
         self._step = 0
         # The live map is the rebuilt one (settle_free_space, no update since).

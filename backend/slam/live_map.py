@@ -5,6 +5,10 @@ last, and the rows of the best particle's path that differ from the path sent
 last. When the best particle switches, both are a small delta: maps share their
 tiles copy-on-write and lineages share their past, so the two best maps differ
 in a few tiles and the two paths only in their recent steps.
+
+The tiles are sent cleaned (``live_hygiene``): lone occupied dots and free rays beyond
+the walls are sent as unknown, as the exports write them; a tile whose cleaning changed
+because of a change near it is sent too. The map itself keeps every cell.
 """
 
 from __future__ import annotations
@@ -14,7 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from backend.slam.occupancy_mapping import display_bytes
+from backend.slam.live_hygiene import LiveHygiene, clean_tiles
+from backend.slam.map_hygiene import CONFIRMED_FACTOR
+from backend.slam.occupancy_mapping import InverseSensorModel, display_bytes
 from backend.slam.pose import Pose, compose
 from backend.slam.tile_map import TiledMaps
 from backend.slam.trajectory import AncestryTrajectories
@@ -28,7 +34,8 @@ class ChangedTile:
     """One tile of the best particle's map, as the live view draws it.
 
     ``cells`` is uint8 ``(size, size)`` rows-down (row 0 is the tile's top edge):
-    0 … 254 is round(254 · p(occupied)), 255 is unknown (never observed).
+    0 … 254 is round(254 · p(occupied)), 255 is unknown (never observed, or removed by
+    the map hygiene: a lone dot or a free ray beyond a wall).
     The tile covers ``[x0, x0 + size·res) x [y0, y0 + size·res)`` with
     ``(x0, y0) = origin_xy_m = (tx, ty) · size · res`` in the map frame.
     """
@@ -49,11 +56,19 @@ class LiveMap:
 
     The live map is the best particle's hits plus the shared free layer; the
     engine passes both in on every call, with the best particle's hit map id.
+    ``confirmed_log_odds``: from this level a lone dot stays (map hygiene's rule 1).
     """
 
-    def __init__(self, resolution_m: float, tile_size_cells: int) -> None:
+    def __init__(
+        self,
+        resolution_m: float,
+        tile_size_cells: int,
+        confirmed_log_odds: float = CONFIRMED_FACTOR * InverseSensorModel.occupied_log_odds,
+    ) -> None:
         self.resolution_m = resolution_m
         self.tile_size_cells = tile_size_cells
+        self.confirmed_log_odds = confirmed_log_odds
+        self.hygiene = LiveHygiene(resolution_m, tile_size_cells)  # the cells as last sent
         # The hits' and the free layer's signatures of the tiles last sent, as grids over tile
         # coordinates from _sent_origin (tx, ty); -1 where the tile was not there.
         self._sent_origin = (0, 0)
@@ -72,7 +87,9 @@ class LiveMap:
         A tile's content is identified by (slot, version) in the hit tiles and in
         the free layer, so a switch of the best particle costs a comparison of
         integer grids and sends exactly the tiles in which the two maps differ; a tile
-        sent before that neither holds any more is sent again, as unknown.
+        sent before that neither holds any more is sent again, as unknown. The tiles whose
+        cleaning changed with them (a hit near a tile's border, a ray's other end) are sent
+        as well.
         """
         hits_at = hits.signature_grid(hit_id)
         free_at = free.signature_grid(0)
@@ -92,12 +109,23 @@ class LiveMap:
         rows, cols = np.nonzero((now_hits != sent_hits) | (now_free != sent_free))
         order = np.lexsort((rows, cols))  # ascending tx, then ty
         tx, ty = cols[order] + tx0, rows[order] + ty0
-        return self._render(hits, hit_id, free, list(zip(tx.tolist(), ty.tolist(), strict=True)))
+        keys = list(zip(tx.tolist(), ty.tolist(), strict=True))
+        if not keys:
+            return []
+        cells, confirmed = self._display(hits, hit_id, free, keys)
+        also = self.hygiene.update(keys, cells, confirmed).difference(keys)
+        keys = sorted(also.union(keys))
+        return self._tiles(keys, self.hygiene.cleaned(keys))
 
     def all_tiles(self, hits: TiledMaps, hit_id: int, free: TiledMaps) -> list[ChangedTile]:
-        """Every tile of the live map (for a viewer that connects mid-run)."""
-        keys = hits.tiles_of(hit_id).keys() | free.tiles_of(0).keys()
-        return self._render(hits, hit_id, free, sorted(keys))
+        """Every tile of the live map (for a viewer that connects mid-run), cleaned from
+        scratch: the same cells as the tiles sent so far, whatever the steps in between."""
+        keys = sorted(hits.tiles_of(hit_id).keys() | free.tiles_of(0).keys())
+        if not keys:
+            return []
+        cells, confirmed = self._display(hits, hit_id, free, keys)
+        cleaned = clean_tiles(self.resolution_m, self.tile_size_cells, keys, cells, confirmed)
+        return self._tiles(keys, cleaned)
 
     def resend_all_tiles(self) -> None:
         """Send every tile the viewers have again on the next call: the free layer was
@@ -107,23 +135,26 @@ class LiveMap:
         self._sent_hits = np.where(sent, _NEVER_SENT, _ABSENT)
         self._sent_free = self._sent_hits.copy()
 
-    def _render(
+    def _display(
         self, hits: TiledMaps, hit_id: int, free: TiledMaps, keys: list[tuple[int, int]]
-    ) -> list[ChangedTile]:
-        """Display cells of tiles of the live map (hits + free layer), rows-down."""
-        if not keys:
-            return []
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Display cells ``(n, S, S)`` uint8 of tiles of the live map (hits + free layer), rows
+        up as the tile maps hold them, and the confirmed cells (map hygiene's rule 1)."""
         level = np.stack([hits.tile(hit_id, tx, ty) for tx, ty in keys])
         level += np.stack([free.tile(0, tx, ty) for tx, ty in keys])
-        cells = display_bytes(level)[:, ::-1]
+        return display_bytes(level), level >= self.confirmed_log_odds
+
+    def _tiles(self, keys: list[tuple[int, int]], cells: np.ndarray) -> list[ChangedTile]:
+        """The tiles ``keys`` with their cells ``(n, S, S)`` rows up, sent rows-down."""
         size_m = self.tile_size_cells * self.resolution_m
+        down = cells[:, ::-1]
         return [
             ChangedTile(
                 tx=tx,
                 ty=ty,
                 origin_xy_m=(tx * size_m, ty * size_m),
                 resolution_m=self.resolution_m,
-                cells=np.ascontiguousarray(cells[i]),
+                cells=np.ascontiguousarray(down[i]),
             )
             for i, (tx, ty) in enumerate(keys)
         ]

@@ -150,7 +150,9 @@ def test_a_fresh_replay_has_no_thumbnail_until_its_first_step(client: TestClient
         "this replay has no map yet, so no thumbnail: it is drawn after the first scan "
         "(start or step the session)"
     )
-    step(client, replay)
+    # One 36-beam scan's hits lie 8 cm and more apart: the live map's hygiene takes each for a
+    # stray dot (docs/slam_tuning.md, "Live map hygiene"); the second scan confirms the walls.
+    step(client, replay, 2)
     assert (picture(client, replay) == BLACK).any()
     assert client.get("/api/sessions/" + "0" * 32 + "/thumbnail.png").status_code == 404
 
