@@ -46,6 +46,7 @@ import yaml
 from PIL import Image
 
 from backend.export.map_hygiene import clean_grid
+from backend.export.quadtree_pickle import quadtree_pickle
 from backend.files import write_atomic
 from backend.slam.grid_map import OccupancyGrid
 
@@ -160,25 +161,9 @@ def _npy_bytes(grid: OccupancyGrid) -> bytes:
 
 
 def map_quadtree(grid: OccupancyGrid, include_free: bool = True) -> quads.QuadTree:
-    """A quads tree of the classified cell centres, sized from the map's bounds.
-
-    quads cannot grow (an insert outside raises ValueError), so the tree spans
-    the whole grid; cell centres are distinct, so no point is inserted twice
-    (repeated coordinates beyond ``capacity`` would recurse without end), and
-    ``data=`` is passed explicitly because quads drops a Point's own data.
-    """
-    rows, cols = grid.shape
-    # A square root of 2^k cells from the grid's lower-left corner: every subdivision line
-    # then falls on a cell edge, half a cell away from any point, so float rounding in
-    # quads' child bounds can never put a point outside the child that receives it.
-    side_m = grid.resolution_m * 2 ** max(1, int(np.ceil(np.log2(max(rows, cols, 1)))))
-    centre = (grid.origin_xy_m[0] + side_m / 2.0, grid.origin_xy_m[1] + side_m / 2.0)
-    tree = quads.QuadTree(centre, side_m, side_m, capacity=QUADTREE_CAPACITY)
-    for label, points in ((OCCUPIED, grid.occupied_points_m()), (FREE, grid.free_points_m())):
-        if label == FREE and not include_free:
-            continue
-        for x, y in points.tolist():
-            tree.insert((x, y), data=label)
+    """A quads tree of the classified cell centres of ``grid`` as given, sized from the map's
+    bounds: :func:`_quadtree_bytes` unpickled."""
+    tree: quads.QuadTree = pickle.loads(_quadtree_bytes(grid, include_free))
     return tree
 
 
@@ -188,7 +173,15 @@ def map_quadtree_bytes(grid: OccupancyGrid, include_free: bool = True) -> bytes:
 
 
 def _quadtree_bytes(grid: OccupancyGrid, include_free: bool = True) -> bytes:
-    return pickle.dumps(map_quadtree(grid, include_free), protocol=pickle.HIGHEST_PROTOCOL)
+    """The pickle of the tree that inserting the occupied cell centres, then the free ones
+    (``data=`` the class), one by one into ``quads.QuadTree`` builds, written straight from
+    the grid's blocks (:mod:`backend.export.quadtree_pickle`). quads cannot grow, so the
+    tree spans the whole grid."""
+    classes = grid.classes()
+    layers = [(OCCUPIED, classes == 1)]
+    if include_free:
+        layers.append((FREE, classes == 0))
+    return quadtree_pickle(grid, layers, QUADTREE_CAPACITY)
 
 
 def trajectory_csv_text(trajectory: np.ndarray) -> str:
@@ -203,7 +196,8 @@ def export_bytes(
     grid: OccupancyGrid, trajectory: np.ndarray | None = None, *, with_quadtree: bool = True
 ) -> dict[str, bytes]:
     """Every file's name and content, in memory: the map files of one :func:`export_grid`
-    (cleaned once). ``with_quadtree=False`` leaves out ``map_quadtree.pickle``, the slow one."""
+    (cleaned once). ``with_quadtree=False`` leaves out ``map_quadtree.pickle``, the largest
+    (about 60 bytes a classified cell)."""
     traj = grid.trajectory if trajectory is None else trajectory
     grid = export_grid(grid)
     files = {

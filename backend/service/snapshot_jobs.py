@@ -1,7 +1,7 @@
 """A session's snapshots, written off the step path: read under the engine's lock, saved outside it.
 
 Reading the run (the map, the stats) must not interleave with a step, but encoding
-and writing the files (PNG, zip, the quadtree: seconds on a large map) need only
+and writing the files (PNG, zip, the quadtree: tens of MB on a large map) need only
 what was read. So a snapshot is a :class:`Capture` taken under the session's lock,
 then saved while the robot may already go on. Saves are written one at a time and
 in the order they were taken, so an older snapshot never lands over a newer one,

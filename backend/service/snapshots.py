@@ -104,9 +104,9 @@ def restore_quadtree(folder: Path) -> bool:
 def export_files(grid: OccupancyGrid, *, with_quadtree: bool = True) -> dict[str, bytes]:
     """Every map download for one grid, by file name.
 
-    The ``quads`` tree costs about 0.6 s for a 4 x 3 m map at 1 cm (pure Python,
-    one insert per cell), a hundred times the rest; periodic snapshots of a
-    running session leave it out (``with_quadtree=False``).
+    The ``quads`` tree is written straight from the grid's blocks (milliseconds) but is
+    large, about 60 bytes a classified cell (33 MB for the 8.5 x 6.4 m maze); periodic
+    snapshots of a running session leave it out (``with_quadtree=False``).
     """
     return export_bytes(grid, with_quadtree=with_quadtree)
 
