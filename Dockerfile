@@ -22,6 +22,10 @@ RUN pip install --no-deps -e . \
     && useradd --system --create-home --uid 10001 ev3slam \
     && mkdir /data && chown ev3slam /data
 USER ev3slam
+# The SLAM engine's numba kernels, compiled once here into a cache the server's user can write
+# (the source tree is root's); without it every new container would compile them again.
+ENV NUMBA_CACHE_DIR=/home/ev3slam/.cache/numba
+RUN python -m backend.slam.kernels
 VOLUME ["/data"]
 EXPOSE 8000
 HEALTHCHECK --interval=30s --timeout=3s \

@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from backend.bench import kernel_warmup
 from backend.export.map_files import map_png_bytes, write_atomic
 from backend.logs.datasets import BREEZY_EXP1, REPO_ROOT, datasets_dir
 from backend.logs.datasets import INTEL_LOG as INTEL_LOG_NAME
@@ -614,6 +615,7 @@ def run(quick: bool = False) -> str:
     about = "\n\n".join(p.strip() for p in paragraphs if not p.startswith("``run("))
     lines = ["## SLAM engine", "", about, ""]
     lines += [*sim_section(quick), ""]
+    lines += [*kernel_warmup.lines(), ""]
     lines += [*intel_section(quick), ""]
     if not quick:
         lines += [*breezy_section(), ""]

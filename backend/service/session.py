@@ -63,6 +63,8 @@ _T = TypeVar("_T")
 # A running session reads its periodic snapshot (the live map, the stats) between two steps;
 # it waits at most this share of its time for that, the interval growing if need be.
 SNAPSHOT_TIME_SHARE = 0.05
+# How long closing a session waits for its snapshots to end: a shutdown must not hang on one.
+CLOSE_WAIT_S = 60.0
 
 
 class Session:
@@ -395,8 +397,14 @@ class Session:
                 loop.call_soon_threadsafe(_resolve, read)
 
         state, error = self.state, self.error
+        # The job's count ends exactly once: by the job, or, when it was cancelled before a
+        # worker began it (a server shutting down), by that cancellation. Else close() would
+        # wait for a job that never runs.
+        claim = threading.Lock()
 
         def job() -> float | None:
+            if not claim.acquire(blocking=False):
+                return None
             try:
                 return self._snapshots.run(
                     lambda: self._read_snapshot(state, error, final),
@@ -407,12 +415,17 @@ class Session:
             finally:
                 self._snapshots.end()
 
+        def dropped(done: asyncio.Future[float | None]) -> None:
+            if done.cancelled() and claim.acquire(blocking=False):
+                self._snapshots.end()
+
         self._snapshots.begin()
         try:
             saving = asyncio.ensure_future(self._in_worker(job))
         except BaseException:
             self._snapshots.end()
             raise
+        saving.add_done_callback(dropped)
         self._snapshot_jobs.add(saving)
         saving.add_done_callback(lambda done: self._snapshot_done(done, final))
         if final:
@@ -585,7 +598,12 @@ class Session:
         self._resume_when_linked = False  # nothing runs on by itself any more
         self._snapshots.closed = True
         self._notify()
-        self._snapshots.wait_idle()
+        if not self._snapshots.wait_idle(timeout_s=CLOSE_WAIT_S):
+            log.error(
+                "session %s: a snapshot did not end within %.0f s; closing anyway",
+                self.id,
+                CLOSE_WAIT_S,
+            )
         with self._lock:
             self._run.close()
 

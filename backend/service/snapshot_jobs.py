@@ -57,10 +57,10 @@ class SnapshotJobs:
             self._pending -= 1
             self._idle.notify_all()
 
-    def wait_idle(self) -> None:
-        """Block until every job begun has ended."""
+    def wait_idle(self, timeout_s: float | None = None) -> bool:
+        """Block until every job begun has ended (or ``timeout_s`` has passed: False)."""
         with self._idle:
-            self._idle.wait_for(lambda: self._pending == 0)
+            return self._idle.wait_for(lambda: self._pending == 0, timeout=timeout_s)
 
     def run(
         self,

@@ -1,4 +1,4 @@
-"""The SLAM algorithm: pure numpy, no web framework and no asyncio.
+"""The SLAM algorithm: numpy, with its hot loops compiled (numba); no web framework, no asyncio.
 
 Read it in this order, like a textbook chapter (Thrun, Burgard, Fox,
 *Probabilistic Robotics*):
@@ -35,5 +35,8 @@ Read it in this order, like a textbook chapter (Thrun, Burgard, Fox,
     the map for the exports, every scan integrated again along the final path;
 ``engine``
     the Rao-Blackwellized particle filter that ties them together (ch. 13):
-    ``SlamEngine`` and the ``SlamEstimate`` it returns per scan.
+    ``SlamEngine`` and the ``SlamEstimate`` it returns per scan;
+``kernels``
+    the hot loops (tile reads and writes, the likelihood field's window, ray traversal,
+    the tiles moved by resampling) compiled with numba, each beside the numpy it replaces.
 """

@@ -8,8 +8,9 @@ particle's map, not by casting it through the map:
 with d the distance from the end point to the nearest occupied cell. The
 nearest obstacle is searched in a small window of cells around the end point
 (a truncated likelihood field, as GMapping does), so no distance transform of
-every particle's map is needed and the whole computation is one gather of
-particles x beams x window cells from the copy-on-write tiles.
+every particle's map is needed: for particles x beams x window cells it is one
+compiled loop over the copy-on-write tiles (``kernels.likelihood``), and the formula
+above is numpy over particles x beams.
 
 Beams without a return (NaN, or at/over the maximum range) carry no end point
 and are skipped, as in Thrun's model where max-range readings are excluded
@@ -26,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams, sensor_origins
+from backend.slam.kernels.likelihood import nearest_obstacle_d2
 from backend.slam.tile_map import TiledMaps
 
 
@@ -65,24 +67,17 @@ class LikelihoodField:
         angles = np.asarray(sensor.beam_angles_rad)[beams]
         ex, ey = beam_endpoints(poses, sensor, ranges_m[beams], angles)
         res = maps.resolution_m
-        u, v = ex / res, ey / res
-        ix, iy = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
-        w = self.window_cells
-        offsets = np.arange(-w, w + 1)
-        dx = np.repeat(offsets, offsets.size)
-        dy = np.tile(offsets, offsets.size)
-        # (N, B, K): log-odds of every window cell around every end point of every particle.
-        level = maps.lookup(
-            np.asarray(map_ids)[:, None, None], ix[..., None] + dx, iy[..., None] + dy
+        # (N, B): squared distance, in cells, from every end point to the nearest obstacle
+        # within the window of its particle's map (a compiled loop over the window's cells).
+        d2 = nearest_obstacle_d2(
+            *maps.tables(),
+            _as_int64(map_ids),
+            ex / res,
+            ey / res,
+            int(self.window_cells),
+            float(self.occupied_log_odds),
         )
-        # Squared distance, in cells, from the end point to each window cell's centre (float32:
-        # half the memory traffic, and a hundredth of a cell is plenty).
-        fu = (u - ix - 0.5).astype(np.float32)[..., None] - dx.astype(np.float32)
-        fv = (v - iy - 0.5).astype(np.float32)[..., None] - dy.astype(np.float32)
-        d2 = fu * fu
-        d2 += fv * fv
-        d2[level < self.occupied_log_odds] = np.inf
-        nearest2 = d2.min(axis=-1).astype(np.float64) * (res * res)
+        nearest2 = d2.astype(np.float64) * (res * res)
         per_beam = np.log(np.exp(-nearest2 / (2.0 * self.sigma_m**2)) + self.z_rand)
         return total + self.gain * per_beam.sum(axis=-1)
 
@@ -122,3 +117,8 @@ class LikelihoodField:
         )
         blocked = (level >= self.occupied_log_odds).any(axis=-1)
         return self.gain * np.log(self.z_rand) * blocked.sum(axis=-1)
+
+
+def _as_int64(map_ids: np.ndarray) -> np.ndarray:
+    """One map id per particle, as the kernels take them."""
+    return np.ascontiguousarray(map_ids, dtype=np.int64).reshape(-1)

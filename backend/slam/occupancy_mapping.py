@@ -15,7 +15,7 @@ readings out of the map:
   end) went through a wall, so it is an outlier: it clears nothing.
 
 Rays are traversed exactly (every cell the segment passes through, corners
-touched in a single point excluded), vectorised over all beams at once.
+touched in a single point excluded), in a compiled loop (``kernels.rays``).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams, sensor_origins
+from backend.slam.kernels import rays as ray_kernels
 from backend.slam.tile_map import TiledMaps, sorted_unique
 
 UNKNOWN_BYTE = 255
@@ -70,32 +71,13 @@ def traverse_cells(
     """Every cell each segment passes through, in order from its start.
 
     Returns ``(segment, ix, iy)`` flat arrays. The segment enters a new cell at
-    each grid line it crosses; all crossings of all segments are computed at
-    once (padded to the longest), sorted by the parameter ``t`` in [0, 1], and
-    the cell of each non-empty interval's midpoint is the cell crossed there.
+    each grid line it crosses; the crossings of each segment are taken in the order of
+    the parameter ``t`` in [0, 1], and the cell of each non-empty interval's midpoint is
+    the cell crossed there (a compiled loop, ``kernels.rays``).
     """
     u0, v0 = np.asarray(x0) / resolution_m, np.asarray(y0) / resolution_m
     u1, v1 = np.asarray(x1) / resolution_m, np.asarray(y1) / resolution_m
-    du, dv = u1 - u0, v1 - v0
-    crossings = []
-    for start, delta, end in ((u0, du, u1), (v0, dv, v1)):
-        lo = np.minimum(np.floor(start), np.floor(end))
-        count = np.abs(np.floor(end) - np.floor(start)).astype(np.int64)
-        width = int(count.max(initial=0))
-        k = np.arange(width)
-        lines = lo[:, None] + 1.0 + k[None, :]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (lines - start[:, None]) / delta[:, None]
-        crossings.append(np.where(k[None, :] < count[:, None], t, 2.0))
-    t_sorted = np.sort(np.concatenate(crossings, axis=1), axis=1)
-    n = len(u0)
-    starts = np.minimum(np.concatenate([np.zeros((n, 1)), t_sorted], axis=1), 1.0)
-    ends = np.minimum(np.concatenate([t_sorted, np.ones((n, 1))], axis=1), 1.0)
-    segment, column = np.nonzero(ends > starts)
-    t_mid = 0.5 * (starts[segment, column] + ends[segment, column])
-    ix = np.floor(u0[segment] + t_mid * du[segment]).astype(np.int64)
-    iy = np.floor(v0[segment] + t_mid * dv[segment]).astype(np.int64)
-    return segment, ix, iy
+    return ray_kernels.traverse_cells(*(np.ravel(a) for a in (u0, v0, u1, v1)))
 
 
 # ------------------------------------------------------------- integration

@@ -18,8 +18,11 @@ grows in any direction: when a write falls outside the root square, a new
 root twice as large is made with the old root as one of its four quadrants
 (the student project's ``extend_map``). Because every leaf sits at the same
 depth, the tree is stored in its implicit form, a dense ``(maps, side, side)``
-array of tile slots, so that a lookup for all particles x beams is one numpy
-fancy index.
+array of tile slots, so that finding a cell is two array reads (slot, then cell).
+
+Reading and writing cells, and moving tiles between maps when resampling, run as
+compiled loops (``kernels.tiles``); ``add_numpy`` and ``reorder_numpy`` are the same
+in numpy, the reference the tests compare them with.
 
 Coordinates: cell ``(ix, iy)`` covers ``[ix, ix + 1) x [iy, iy + 1)`` times
 ``resolution_m`` in the map frame (x right, y up). Tile ``(tx, ty)`` holds the
@@ -31,6 +34,8 @@ rows-down).
 from __future__ import annotations
 
 import numpy as np
+
+from backend.slam.kernels import tiles as tile_kernels
 
 UNKNOWN_SLOT = 0
 """The pool slot of the shared all-zero tile that stands for every unobserved tile."""
@@ -45,6 +50,16 @@ def sorted_unique(values: np.ndarray) -> np.ndarray:
     keep[0] = True
     np.not_equal(ordered[1:], ordered[:-1], out=keep[1:])
     return ordered[keep]
+
+
+def flat_array(values: np.ndarray | float, shape: tuple[int, ...], dtype: type) -> np.ndarray:
+    """``values`` broadcast to ``shape``, flat, contiguous and writeable, as the kernels take
+    them (one compiled version for every caller); no copy when they already are."""
+    values = np.asarray(values, dtype=dtype)
+    if values.shape != shape:
+        values = np.broadcast_to(values, shape)
+    flat = values.reshape(-1)
+    return flat if flat.flags.c_contiguous and flat.flags.writeable else np.array(flat)
 
 
 _TILE_BIAS = 1 << 23
@@ -174,19 +189,16 @@ class TiledMaps:
         return self._index.reshape(-1)[flat] * inside
 
     def lookup(self, map_ids: np.ndarray, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
-        """Log-odds of cells ``(ix, iy)`` in maps ``map_ids`` (arrays broadcast together).
+        """Log-odds of cells ``(ix, iy)`` in maps ``map_ids`` (arrays broadcast together)."""
+        shape = np.broadcast_shapes(np.shape(map_ids), np.shape(ix), np.shape(iy))
+        flat = (flat_array(a, shape, np.int64) for a in (map_ids, ix, iy))
+        return tile_kernels.lookup(*self.tables(), *flat).reshape(shape)
 
-        Integer arithmetic runs in int32 when the indices fit (half the memory traffic).
-        """
-        shift, size = self._shift, self.tile_size_cells
-        mask = size - 1
-        ix, iy = np.asarray(ix), np.asarray(iy)
-        map_ids = np.asarray(map_ids)
-        if self._pool.size < 2**31 and self._index.size < 2**31:
-            ix, iy, map_ids = ix.astype(np.int32), iy.astype(np.int32), map_ids.astype(np.int32)
-        slots = self._slots_at(map_ids, ix >> shift, iy >> shift)
-        flat = (slots * size + (iy & mask)) * size + (ix & mask)
-        return self._pool.reshape(-1)[flat]
+    def tables(self) -> tuple[np.ndarray, np.ndarray, int, int, int]:
+        """``(index, pool, tx0, ty0, shift)``: the map as the compiled kernels read it
+        (``backend.slam.kernels.tiles``); views, not copies."""
+        tx0, ty0 = (int(v) for v in self._origin_tile)
+        return self._index, self._pool, tx0, ty0, self._shift
 
     # ------------------------------------------------------------------ writing
 
@@ -201,6 +213,47 @@ class TiledMaps:
         """Add ``delta`` to the log-odds of cells (repeated cells add up), then clamp.
 
         Tiles that the writing map shares with another map are copied first.
+        ``cells_unique=True`` promises that no (map, cell) repeats (it changes nothing
+        here; :meth:`add_numpy` writes faster with it). Compiled loops
+        (``kernels.tiles``); :meth:`add_numpy` is the same in numpy.
+        """
+        shape = np.broadcast_shapes(np.shape(map_ids), np.shape(ix), np.shape(iy), np.shape(delta))
+        map_ids, ix, iy = (flat_array(a, shape, np.int64) for a in (map_ids, ix, iy))
+        delta_b = flat_array(delta, shape, np.float32)
+        if ix.size == 0:
+            return
+        shift = self._shift
+        tx_min, ty_min = int(ix.min()) >> shift, int(iy.min()) >> shift
+        tx_max, ty_max = int(ix.max()) >> shift, int(iy.max()) >> shift
+        self._grow_to(tx_min, ty_min, tx_max, ty_max)
+        tx0, ty0 = (int(v) for v in self._origin_tile)
+        self._mark_used(np.array([ty_min, ty_max]) - ty0, np.array([tx_min, tx_max]) - tx0)
+        cell_slots = np.empty(ix.size, dtype=np.int64)
+        done = 0
+        while True:
+            done, self._free_count = tile_kernels.assign_slots(
+                self._index, self._refcount, self._pool, self._free_slots, self._free_count,
+                tx0, ty0, shift, map_ids, ix, iy, cell_slots, done, self._differ,
+            )  # fmt: skip
+            if done == ix.size:
+                break
+            self._grow_pool()
+        tile_kernels.add_to_cells(
+            self._pool, self._version, shift, cell_slots, ix, iy, delta_b,
+            float(self.log_odds_min), float(self.log_odds_max),
+        )  # fmt: skip
+
+    def add_numpy(
+        self,
+        map_ids: np.ndarray,
+        ix: np.ndarray,
+        iy: np.ndarray,
+        delta: float | np.ndarray,
+        cells_unique: bool = False,
+    ) -> None:
+        """:meth:`add` in numpy (the reference the tests compare the kernels with): the
+        tiles written, copied where shared, then every cell at once.
+
         ``cells_unique=True`` promises that no (map, cell) repeats (a faster write).
         """
         map_ids, ix, iy, delta_b = np.broadcast_arrays(
@@ -260,13 +313,17 @@ class TiledMaps:
     def _allocate(self, count: int) -> np.ndarray:
         """Slots for ``count`` new tiles (contents undefined: callers copy into them)."""
         while self._free_count < count:
-            capacity = self._pool.shape[0]
-            self._pool = np.concatenate([self._pool, np.empty_like(self._pool)])
-            self._refcount = np.concatenate([self._refcount, np.zeros(capacity, dtype=np.int64)])
-            self._version = np.concatenate([self._version, np.zeros(capacity, dtype=np.int64)])
-            self._release(np.arange(2 * capacity - 1, capacity - 1, -1, dtype=np.int64))
+            self._grow_pool()
         self._free_count -= count
         return self._free_slots[self._free_count : self._free_count + count].copy()
+
+    def _grow_pool(self) -> None:
+        """Double the pool; the new slots go on the free stack."""
+        capacity = self._pool.shape[0]
+        self._pool = np.concatenate([self._pool, np.empty_like(self._pool)])
+        self._refcount = np.concatenate([self._refcount, np.zeros(capacity, dtype=np.int64)])
+        self._version = np.concatenate([self._version, np.zeros(capacity, dtype=np.int64)])
+        self._release(np.arange(2 * capacity - 1, capacity - 1, -1, dtype=np.int64))
 
     def _release(self, slots: np.ndarray) -> None:
         slots = sorted_unique(slots)
@@ -306,7 +363,21 @@ class TiledMaps:
     def reorder(self, parents: np.ndarray) -> None:
         """Make map ``i`` a reference copy of map ``parents[i]`` (resampling); no cell is copied.
 
-        Only the tiles where maps differ move; reference counts change by what moved."""
+        Only the tiles where maps differ move; reference counts change by what moved
+        (a compiled loop, ``kernels.tiles``; :meth:`reorder_numpy` is the same in numpy)."""
+        used_rows, used_cols = self._used_rows, self._used_cols
+        rows, cols = np.nonzero(self._differ[used_rows, used_cols])
+        if rows.size == 0:
+            return  # every map holds the same tiles
+        rows, cols = rows + used_rows.start, cols + used_cols.start
+        parents = np.asarray(parents, dtype=np.int64)
+        released = tile_kernels.reorder_tiles(
+            self._index, self._refcount, self._differ, rows, cols, parents
+        )
+        self._release(released)
+
+    def reorder_numpy(self, parents: np.ndarray) -> None:
+        """:meth:`reorder` in numpy (the reference the tests compare the kernel with)."""
         used_rows, used_cols = self._used_rows, self._used_cols
         rows, cols = np.nonzero(self._differ[used_rows, used_cols])
         if rows.size == 0:

@@ -173,3 +173,22 @@ def test_stopping_the_server_writes_the_final_files_of_a_running_session(
     assert stats["steps"] == session.steps
     log = manager.storage.session_log_path(session.id)
     assert files(folder) == offline_export(log, tmp_path / "offline", session)
+
+
+def test_a_snapshot_cancelled_before_a_worker_began_it_does_not_hold_up_close(
+    manager: SessionManager,
+) -> None:
+    """A server shutting down may cancel a snapshot's task before it reaches a worker; its
+    count must end all the same, or closing the session would wait for it for ever."""
+    session = wall_follower(manager)
+
+    async def cancelled_at_once() -> None:
+        session._snapshot_later(final=False)
+        (job,) = session._snapshot_jobs
+        job.cancel()  # before the event loop ever ran it
+        with pytest.raises(asyncio.CancelledError):
+            await job
+
+    asyncio.run(cancelled_at_once())
+    assert session._snapshots.wait_idle(timeout_s=5.0), "the cancelled job still counts"
+    session.close()
