@@ -758,10 +758,11 @@ class Session:
         self.state = SessionState.PAUSED
         self.updated = time.time()
         self._clear_stale_error()
+        if note is not None:  # with the state: a session read as paused says why at once
+            self.error = self._restore_note = note
         await self._join()
         await self._in_worker(self._halt_robot)
         if note is not None and self.state is SessionState.PAUSED:  # not ended meanwhile
-            self.error = self._restore_note = note
             self._storage.update_session(self.id, error=note)
         self._record_state()
         self._snapshot_later(final=True)  # the answer does not wait for the map files
