@@ -21,9 +21,10 @@
   for the full 180 beams and for an EV3-like cut (every 10th beam, ranges
   clipped to 2.5 m).
 * **BreezySLAM exp1.dat** (682 beams, no ground truth; full mode only): scans per
-  second of the RBPF with 30 particles, filtering a scan only after 0.5 m or
-  0.5 rad of travel (GMapping's linearUpdate / angularUpdate), and a picture of
-  its map.
+  second of the RBPF with the laser defaults (30 particles, a scan filtered only
+  after the laser update thresholds of ``settings.UPDATE_THRESHOLDS``, as
+  GMapping's linearUpdate / angularUpdate), and a picture of its map. The Intel
+  rows use the same thresholds (Intel's scans are far apart: they skip few).
 
 Scans per second count only ``engine.update`` (the map rebuild for export is
 separate), as medians over runs; machines are shared, so read them as ratios.
@@ -59,11 +60,6 @@ from backend.slam.settings import SlamSettings
 INTEL_LOG = datasets_dir() / INTEL_LOG_NAME
 BREEZY_LOG = datasets_dir() / BREEZY_EXP1
 PRECISION_RADIUS_M = 0.05
-# GMapping's linearUpdate / angularUpdate (its defaults are 1.0 m and 0.5 rad): exp1's 10 Hz
-# scans, 6 cm apart, are filtered only every half metre or half radian, the rest placed by
-# odometry. (Intel's scans are already far apart: there it would only drop scans.)
-EXP1_LINEAR_UPDATE_M = 0.5
-EXP1_ANGULAR_UPDATE_RAD = 0.5
 EXP1_PICTURE = REPO_ROOT / "docs" / "images" / "exp1_map.png"
 ROBOT_RADIUS_M = RobotGeometry().radius_m  # the simulated EV3's, for the reachable floor
 
@@ -538,7 +534,9 @@ def intel_section(quick: bool) -> list[str]:
         f"### Intel Research Lab (CARMEN, {len(observations)} scans over {duration_s:.0f} s of log, "
         f"{laser.resolution_m * 100:.0f} cm cells); reference = the corrected log's FLASER poses",
         "",
-        "EV3-like cut: every 10th beam (18 over 180°), ranges clipped to 2.5 m.",
+        "EV3-like cut: every 10th beam (18 over 180°), ranges clipped to 2.5 m. A scan is "
+        f"filtered after {laser.min_travel_m:g} m or {laser.min_turn_rad:g} rad of travel (the "
+        "laser defaults), the others placed by odometry; scans/s count every scan.",
         "",
         "| variant | ATE (m) | RPE consecutive, trans (cm) | RPE rot (deg) | scans/s | map memory per particle (KiB) |",
         "|---|---|---|---|---|---|",
@@ -582,12 +580,9 @@ def breezy_section() -> list[str]:
         return []
     log = open_log(BREEZY_LOG)
     observations = list(log.steps)
-    settings = replace(
-        SlamSettings.for_sensor(log.header.sensor),
-        particles=30,
-        min_travel_m=EXP1_LINEAR_UPDATE_M,
-        min_turn_rad=EXP1_ANGULAR_UPDATE_RAD,
-    )
+    # The laser defaults: exp1's 10 Hz scans, 6 cm apart, are filtered only after the update
+    # thresholds' travel or turn, the rest placed by odometry (docs/slam_tuning.md).
+    settings = SlamSettings.for_sensor(log.header.sensor)
     result = run_engine(log.header.sensor, settings, observations)
     assert result.engine is not None
     grid = result.engine.best_map()
@@ -597,7 +592,7 @@ def breezy_section() -> list[str]:
     return [
         f"### BreezySLAM exp1.dat ({len(observations)} scans of {log.header.sensor.beam_count} beams)",
         "",
-        f"RBPF, 30 particles: {result.scans_per_second:.0f} scans/s "
+        f"RBPF, {settings.particles} particles: {result.scans_per_second:.0f} scans/s "
         f"({processed} scans processed by the filter after {settings.min_travel_m:.2f} m or "
         f"{settings.min_turn_rad:.2f} rad of travel, the others placed by odometry; "
         f"map memory per particle {result.memory_per_particle_bytes / 1024:.1f} KiB). "

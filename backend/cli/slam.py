@@ -29,7 +29,7 @@ from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
 from backend.slam.engine import ORIGIN, SlamEngine
 from backend.slam.loop_closure import LoopClosureSettings
-from backend.slam.settings import MODES, SlamSettings
+from backend.slam.settings import MODES, UPDATE_THRESHOLDS, SlamSettings
 
 PROGRESS_INTERVAL_S = 0.5
 
@@ -58,13 +58,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-scans", type=int, default=None, help="process only the first N scans"
     )
+    ev3, laser = UPDATE_THRESHOLDS["ev3"], UPDATE_THRESHOLDS["laser"]
     parser.add_argument(
         "--linear-update",
         type=float,
         default=None,
         metavar="M",
         help="filter and map a scan only after this much travel in metres, as GMapping's "
-        "linearUpdate (default 0: every scan; the other scans are placed by odometry)",
+        f"linearUpdate (default: {ev3.travel_m:g} for IR/ultrasonic, {laser.travel_m:g} for "
+        "laser logs; the other scans are placed by odometry; 0 is no travel threshold, and "
+        "--linear-update 0 --angular-update 0 filters every scan)",
     )
     parser.add_argument(
         "--loop-closure",
@@ -85,7 +88,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="RAD",
-        help="... or after this much turning in radians, as GMapping's angularUpdate",
+        help="... or after this much turning in radians, as GMapping's angularUpdate "
+        f"(default: {ev3.turn_rad:g} for IR/ultrasonic, {laser.turn_rad:g} for laser logs)",
     )
 
 
@@ -151,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
         "beams": log.header.sensor.beam_count,
         "scans": scans,
         "filtered_scans": engine.processed_count,  # the others placed by odometry (--linear-update)
+        "linear_update_m": settings.min_travel_m,
+        "angular_update_rad": settings.min_turn_rad,
         "particles": settings.particles,
         "mode": settings.mode,
         "seed": settings.seed,
@@ -170,7 +176,8 @@ def run(args: argparse.Namespace) -> int:
     }
     write_atomic(args.out / "stats.json", (json.dumps(stats, indent=2) + "\n").encode("utf-8"))
     print(
-        f"{scans} scans at {stats['scans_per_second']} scans/s; wrote {args.out}/",
+        f"{scans} scans ({engine.processed_count} filtered, the others placed by odometry) "
+        f"at {stats['scans_per_second']} scans/s; wrote {args.out}/",
         file=sys.stderr,
     )
     return 0

@@ -41,7 +41,7 @@ from backend.slam.engine import ORIGIN, SlamEngine, SlamEstimate
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, relative, wrap_angle
-from backend.slam.settings import SlamSettings
+from backend.slam.settings import UPDATE_THRESHOLDS, SlamSettings
 
 log = logging.getLogger(__name__)
 
@@ -142,12 +142,20 @@ class SessionRun:
         self.source = source
         sensor = source.link.sensor
         walls = config.rectilinear_walls
+        # The simulator and an EV3 stop to scan after each move: every scan counts, whatever
+        # the sensor. A replayed laser log keeps the laser's update thresholds.
+        each_move = UPDATE_THRESHOLDS["ev3"]
         settings = SlamSettings.for_sensor(
             sensor,
             particles=config.particles,
             mode=config.mode,
             seed=config.seed,
             **({} if walls is None else {"rectilinear_walls": walls}),
+            **(
+                {}
+                if source.kind == "replay"
+                else {"min_travel_m": each_move.travel_m, "min_turn_rad": each_move.turn_rad}
+            ),
         )
         start = source.start_pose
         self.engine = SlamEngine(sensor, settings, start if start is not None else ORIGIN)

@@ -6,6 +6,9 @@ EV3 or the laser-log defaults. A parameter that belongs to one part has its
 default there (``OdometryMotionModel.alpha_rot_from_rot``, ...), and the field
 here refers to it, so that each default exists once. How each value was
 measured: docs/slam_tuning.md, "Why the defaults are what they are".
+
+When the filter takes a scan is chosen per sensor in one place,
+:data:`UPDATE_THRESHOLDS` (read by :func:`update_thresholds`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,39 @@ def is_laser(sensor: SensorGeometry) -> bool:
     return (
         any(w in kind for w in LASER_WORDS) or sensor.beam_count >= 90 or sensor.max_range_m > 3.0
     )
+
+
+@dataclass(frozen=True)
+class UpdateThresholds:
+    """Filter a scan only after this much travel or turning since the last filtered one
+    (GMapping's linearUpdate / angularUpdate, slam_toolbox's minimum_travel_distance /
+    minimum_travel_heading); the scans between are placed by odometry. 0 and 0: every scan."""
+
+    travel_m: float
+    turn_rad: float
+
+
+# When the filter takes a scan, per kind of sensor: the one place this is chosen
+# (docs/slam_tuning.md, "Laser update thresholds").
+# * "ev3" (the IR and ultrasonic turrets): every scan. The EV3 scans only when it has
+#   stopped after a move, a few centimetres to 20 cm apart, and each of its 36 beams counts.
+# * "laser" (a lidar, the CARMEN and BreezySLAM logs): a laser scans at 10 Hz or so while
+#   the robot drives (exp1: 756 scans 6 cm apart), so most scans repeat the one before.
+#   GMapping's linearUpdate (1.0 m), but a turn threshold of 0.15 rad instead of GMapping's
+#   and slam_toolbox's 0.5 rad: turns are where the odometry errs (on exp1 and exp2 it is
+#   0.14 rad off per 0.25 rad turned), and 0.5 rad bent more of the maps. exp1: 104 of 756
+#   scans filtered. Intel's scans are already far apart (median 0.67 m, 0.39 rad): 893 of
+#   910 filtered, ATE within the filter seeds' spread.
+UPDATE_THRESHOLDS: dict[str, UpdateThresholds] = {
+    "ev3": UpdateThresholds(travel_m=0.0, turn_rad=0.0),
+    "laser": UpdateThresholds(travel_m=1.0, turn_rad=0.15),
+}
+
+
+def update_thresholds(sensor: SensorGeometry) -> UpdateThresholds:
+    """The update thresholds for a sensor: the laser ones for a laser (:func:`is_laser`),
+    the EV3's (every scan) for anything else."""
+    return UPDATE_THRESHOLDS["laser" if is_laser(sensor) else "ev3"]
 
 
 @dataclass(frozen=True)
@@ -104,9 +140,10 @@ class SlamSettings:
     # Resample when the effective sample size < this x particles (0.3 the same, 0.7 worse).
     resample_threshold: float = 0.5
     # Filter a scan only after this much travel or turning (GMapping's linearUpdate and
-    # angularUpdate); the other scans are placed by odometry. 0: every scan.
-    min_travel_m: float = 0.0
-    min_turn_rad: float = 0.0
+    # angularUpdate); the other scans are placed by odometry. 0: no threshold; both 0: every
+    # scan (the EV3's default). for_sensor takes them from UPDATE_THRESHOLDS.
+    min_travel_m: float = UPDATE_THRESHOLDS["ev3"].travel_m
+    min_turn_rad: float = UPDATE_THRESHOLDS["ev3"].turn_rad
     # Close the loops the filter missed (loop_closure), for the exports; adds 0-0.4 cm now that
     # the right-angle prior closes most loops. None: off (the live service).
     loop_closure: LoopClosureSettings | None = None
@@ -131,11 +168,14 @@ class SlamSettings:
     @classmethod
     def for_sensor(cls, sensor: SensorGeometry, **overrides: Any) -> SlamSettings:
         """Defaults for a sensor: the EV3 values for short-range sensors, laser-log values
-        (5 cm cells, larger odometry noise, scan matching) for a lidar or a long range.
+        (5 cm cells, larger odometry noise, scan matching, update thresholds) for a lidar or
+        a long range; ``overrides`` (the CLI's flags, a session's settings) win over both.
 
         The laser values were tuned on the Intel Research Lab log (see the benchmark):
         scan matching took ATE from 0.56 m to 0.08 m; sigma 5 cm with a 3 x 3 window beat
-        10 cm with 5 x 5 both in accuracy and speed."""
+        10 cm with 5 x 5 both in accuracy and speed. The update thresholds come from
+        :func:`update_thresholds`."""
+        thresholds = update_thresholds(sensor)
         if is_laser(sensor):
             base = cls(
                 particles=30,  # with scan matching, 30 did as well as 100 on Intel, 3x faster
@@ -156,6 +196,7 @@ class SlamSettings:
             )
         else:
             base = cls()
+        base = replace(base, min_travel_m=thresholds.travel_m, min_turn_rad=thresholds.turn_rad)
         return replace(base, **overrides)
 
     def motion_model(self) -> OdometryMotionModel:
