@@ -283,6 +283,68 @@ def narrow_maze(rng: np.random.Generator) -> Drawn:
     return Drawn("narrow_maze", pixels, start)
 
 
+def round_hall() -> Drawn:
+    """A round hall 3 m across with a curved partition and three round pillars: no straight
+    wall anywhere, so headings must come from matching curves (the right-angle prior finds
+    nothing to hold on to), and the partition hides half the hall from the other."""
+    size = 306
+    image = Image.new("L", (size, size), WALL)
+    draw = ImageDraw.Draw(image)
+    centre, radius = size / 2, 150.0
+    draw.ellipse((centre - radius, centre - radius, centre + radius, centre + radius), fill=FREE)
+    draw.ellipse(
+        (centre - radius, centre - radius, centre + radius, centre + radius),
+        outline=WALL,
+        width=WALL_PX,
+    )
+    # The partition: an arc of radius 75 cm about the centre, 200 degrees long, open to the
+    # east, so the inner room is reached round either end of it.
+    inner = 75.0
+    draw.arc(
+        (centre - inner, centre - inner, centre + inner, centre + inner),
+        start=80,
+        end=280,
+        fill=WALL,
+        width=WALL_PX,
+    )
+    for dx, dy, r in ((0.0, 0.0, 12.0), (105.0, -55.0, 9.0), (-20.0, 112.0, 10.0)):
+        x, y = centre + dx, centre + dy
+        draw.ellipse((x - r, y - r, x + r, y + r), fill=WALL)
+    pixels = np.array(image, dtype=np.uint8)
+    x, y = to_world(pixels, centre + 112, centre + 35)
+    return Drawn("round_hall", pixels, (x, y, math.pi / 2))
+
+
+def cave() -> Drawn:
+    """A cave with no straight wall: a main chamber whose outline wanders smoothly (a sum of
+    a few sines of the bearing), two side chambers reached through bends, and a boulder.
+    What a curvature-tolerant heading cue and scan matching are for."""
+    width, height = 360, 280
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float64)
+
+    def blob(
+        cx: float, cy: float, r: float, waves: Sequence[tuple[int, float, float]]
+    ) -> np.ndarray:
+        bearing = np.arctan2(ys - cy, xs - cx)
+        outline = r + sum(a * np.cos(k * bearing + phase) for k, a, phase in waves)
+        return np.hypot(xs - cx, ys - cy) < outline
+
+    floor = blob(170, 150, 95, ((2, 14, 0.4), (3, 9, 1.9), (5, 5, 0.7)))
+    floor |= blob(295, 85, 50, ((2, 8, 1.1), (3, 5, 2.5)))
+    floor |= blob(75, 55, 42, ((2, 7, 0.2), (4, 4, 1.3)))
+    # Bent passages into the side chambers: chains of discs 44 cm across.
+    for points in (((240, 120), (262, 104), (280, 92)), ((120, 90), (100, 72), (85, 62))):
+        for (x0, y0), (x1, y1) in itertools.pairwise(points):
+            for t in np.linspace(0.0, 1.0, 12):
+                floor |= np.hypot(xs - (x0 + t * (x1 - x0)), ys - (y0 + t * (y1 - y0))) < 22
+    floor &= ~blob(200, 185, 16, ((3, 3, 0.5),))  # a boulder
+    pixels = np.where(floor, FREE, WALL).astype(np.uint8)
+    pixels[:WALL_PX, :] = pixels[-WALL_PX:, :] = WALL
+    pixels[:, :WALL_PX] = pixels[:, -WALL_PX:] = WALL
+    x, y = to_world(pixels, 130, 160)
+    return Drawn("cave", pixels, (x, y, 0.0))
+
+
 def all_worlds() -> list[Drawn]:
     """Every bundled world, drawn from one seeded generator in a fixed order (new worlds go
     last, so that they do not change the random draws of the older ones)."""
@@ -295,6 +357,8 @@ def all_worlds() -> list[Drawn]:
         hexagon(),
         large_maze(rng),
         narrow_maze(rng),
+        round_hall(),
+        cave(),
     ]
 
 

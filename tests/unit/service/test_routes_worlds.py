@@ -14,7 +14,17 @@ from backend.sim.world import MAX_IMAGE_BYTES
 
 LOOPBACK_URL = "http://127.0.0.1"  # the service answers loopback host names only
 
-BUNDLED = {"arena", "labyrinth", "loops", "office", "hexagon", "large_maze", "narrow_maze"}
+BUNDLED = {
+    "arena",
+    "labyrinth",
+    "loops",
+    "office",
+    "hexagon",
+    "large_maze",
+    "narrow_maze",
+    "round_hall",
+    "cave",
+}
 
 
 def png(pixels: np.ndarray) -> bytes:
