@@ -67,7 +67,8 @@ def upload_world(base: str, image: bytes, name: str, resolution_m: float) -> str
 class Server:
     """``python -m backend serve`` on a free port of 127.0.0.1 with its data in ``folder``."""
 
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, options: list[str] | None = None) -> None:
+        """``options``: more of ``serve``'s command-line options."""
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.process = subprocess.Popen(
@@ -81,6 +82,7 @@ class Server:
                 "--data-dir",
                 str(folder),
                 "--no-auth",  # a loopback bind that only the benchmark's own client uses
+                *(options or []),
             ],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,

@@ -20,6 +20,7 @@ import numpy as np
 SUITES = {
     "sim": "backend.bench.sim_speed",
     "slam": "backend.bench.slam_accuracy",
+    "engine": "backend.bench.engine_speed",
     "explore": "backend.bench.exploration",
     "service": "backend.bench.service_load",
     "growth": "backend.bench.service_growth",

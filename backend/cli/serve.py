@@ -70,6 +70,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"(an EV3's motors stop); 0: never (default: {DEFAULTS.idle_pause_s:g})",
     )
     parser.add_argument(
+        "--session-threads",
+        action="store_true",
+        help="run simulated and replayed sessions in threads of the server instead of a "
+        "worker process each (which uses every core; EV3 and teleop sessions run in the "
+        "server either way)",
+    )
+    parser.add_argument(
         "--token",
         help="the token that signs in (at least 16 characters; default: the one kept in "
         "DATA_DIR/token, made on first start)",
@@ -139,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn  # imported here so that the other subcommands start without the web stack
 
     from backend.service.app import create_app
+    from backend.service.ws_protocol import FastDeflateProtocol
 
     try:
         settings = ServiceSettings(
@@ -153,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
             ),
             ev3_networks=ev3_networks(args.ev3_networks),
             idle_pause_s=args.idle_pause_s,
+            session_processes=not args.session_threads,
         )
     except ValueError as error:
         print(f"error: {error}")
@@ -181,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
         app,
         host=args.host,
         port=args.port,
-        ws="websockets-sansio",
+        ws=FastDeflateProtocol,
         log_level=args.log_level,
         log_config=None,
     )

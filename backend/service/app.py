@@ -106,8 +106,9 @@ def create_app(
         return JSONResponse({"detail": "; ".join(problems)}, status_code=422)
 
     @app.get("/api/health")
-    def health() -> dict[str, str]:
-        """Liveness check for load balancers and the dashboard's connection indicator."""
+    async def health() -> dict[str, str]:
+        """Liveness check for load balancers and the dashboard's connection indicator; on the
+        event loop itself, not a worker thread: no hop through a busy thread pool."""
         return {"status": "ok", "version": backend.__version__}
 
     app.include_router(worlds_router)

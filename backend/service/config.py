@@ -34,6 +34,9 @@ class ServiceSettings:
     # A running session that no WebSocket viewer has watched for this long (since it started
     # or its last viewer left) pauses by itself, an EV3's motors stopped; 0: never.
     idle_pause_s: float = 600.0
+    # Simulated and replayed sessions run in a worker process each (``session_worker``), so
+    # that sessions use every core; False: in threads of the server (``serve`` turns it on).
+    session_processes: bool = False
 
     def __post_init__(self) -> None:
         if (

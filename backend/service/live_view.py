@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import bisect
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from backend.service.stats_history import StatsHistory, columns_of
+from backend.service.stats_history import Row, StatsHistory, columns_of
 from backend.slam.engine import SlamEstimate
 from backend.slam.live_map import ChangedTile
 
@@ -115,10 +116,14 @@ class LiveView:
         self,
         estimate: SlamEstimate,
         truth_map: tuple[float, float, float] | None,
+        tiles: list[ChangedTile] | None = None,
     ) -> None:
-        """Take one engine update: new tile versions, one trajectory row, the latest estimate."""
+        """Take one engine update: its trajectory rows, the latest estimate, and the tiles
+        changed since the last ones given (``SlamEngine.changed_tiles``), if pulled this step
+        (the session pulls them at a frame rate, not every step)."""
         with self._lock:
-            self._store_tiles(estimate.changed_tiles)
+            if tiles:
+                self._store_tiles(tiles)
             pose = estimate.best_pose
             first = estimate.path_from
             if first > len(self._trajectory):
@@ -147,6 +152,36 @@ class LiveView:
         with self._lock:
             self._store_tiles(tiles)
             self._seq += 1
+
+    def apply_changes(self, changes: Changes, history_rows: Sequence[Row] = ()) -> None:
+        """Mirror another view (a session's worker process keeps the original): take what
+        its :meth:`changes_since` gave, and its history's rows since then. ``full`` (the
+        worker's first changes) replaces the map and the path; the state stays this view's
+        (the session's), the figures are the worker's."""
+        with self._lock:
+            if changes.full:
+                self._tiles.clear()
+                self._known_cells.clear()
+            self._store_tiles(changes.tiles)
+            first = 0 if changes.full else changes.trajectory_from
+            if first > len(self._trajectory):
+                raise ValueError("the mirror missed some changes: its path has a gap")
+            del self._trajectory[first:], self._row_seq[first:]
+            del self._truth_trajectory[first:], self._odometry_trajectory[first:]
+            self._trajectory.extend(
+                (t, x, y, theta) for t, x, y, theta in changes.trajectory.tolist()
+            )
+            self._row_seq.extend([self._seq + 1] * (len(self._trajectory) - first))
+            self._truth_trajectory.extend((x, y) for x, y in changes.truth_trajectory.tolist())
+            self._odometry_trajectory.extend(
+                (x, y) for x, y in changes.odometry_trajectory.tolist()
+            )
+            if changes.latest is not None:
+                self._latest = changes.latest
+            self._goal_path = changes.goal_path
+            self._stats = dict(changes.stats)
+            self._seq += 1
+        self.history.merge_rows(history_rows)
 
     def _store_tiles(self, tiles: list[ChangedTile]) -> None:
         for tile in tiles:

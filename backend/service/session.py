@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import threading
@@ -52,6 +53,7 @@ from backend.service.session_run import (
     SourceFactory,
 )
 from backend.service.session_state import FinishReason, SessionState, idle_pause_note
+from backend.service.session_worker import RemoteRun, runs_in_worker
 from backend.service.snapshot_jobs import Capture, SnapshotJobs
 from backend.service.storage import SessionRecord, Storage
 from backend.slam.engine import SlamEngine
@@ -65,6 +67,9 @@ _T = TypeVar("_T")
 SNAPSHOT_TIME_SHARE = 0.05
 # How long closing a session waits for its snapshots to end: a shutdown must not hang on one.
 CLOSE_WAIT_S = 60.0
+# Running as fast as possible in a worker process, one request steps for this long: the
+# round trip to the worker is paid per batch; pause and snapshots wait at most this much more.
+STEP_BATCH_S = 0.03
 
 
 class Session:
@@ -82,10 +87,13 @@ class Session:
         executor: Executor | None = None,
         restored: SessionRecord | None = None,
         idle_pause_s: float = 0.0,
+        worker_process: bool = False,
     ) -> None:
         """``restored``: the stored record of a session that was active when the server
         stopped; it comes back paused, and :meth:`rebuild_blocking` rebuilds it from its log.
-        ``idle_pause_s``: running this long without a viewer pauses it (0: never)."""
+        ``idle_pause_s``: running this long without a viewer pauses it (0: never).
+        ``worker_process``: run it in a worker process of its own (``session_worker``), if
+        its kind runs there (simulated and replayed sessions, not EV3 or teleop ones)."""
         self.id = session_id
         self.config = config
         self._open_source = open_source
@@ -101,6 +109,7 @@ class Session:
         self.closed = False  # deleted (or the server is stopping): viewers disconnect
         self.closed_reason = ""
         self.idle_pause_s = idle_pause_s
+        self.in_worker_process = worker_process and runs_in_worker(config)
         self._viewers = 0  # WebSocket viewers attached now
         self._idle_timer: asyncio.TimerHandle | None = None  # the pause when nobody watches
         self._idle_generation = 0  # grows whenever the countdown is stopped or begun again
@@ -138,13 +147,22 @@ class Session:
             self.state = SessionState.PAUSED
             self.error = self._restore_note = rebuilding_note(restored.state)
             self.snapshot_at = restored.snapshot_at
-            log_path = storage.session_log_path(session_id)
-            self._run = ResumedRun(session_id, config, open_source(), log_path)
+            self._run = self._open_resumed(None)
 
-    def _open_run(self, view: LiveView | None) -> SessionRun:
+    def _open_run(self, view: LiveView | None) -> SessionRun | RemoteRun:
         """A fresh source, engine and log (at creation and on reset)."""
         log_path = self._storage.session_log_path(self.id)
+        if self.in_worker_process:
+            return RemoteRun(self.id, self.config, self._open_source(), log_path, view)
         return SessionRun(self.id, self.config, self._open_source(), log_path, view)
+
+    def _open_resumed(self, view: LiveView | None) -> SessionRun | RemoteRun:
+        """A run that carries on from the session's log (``session_restore``), not yet rebuilt."""
+        log_path = self._storage.session_log_path(self.id)
+        source = self._open_source()
+        if self.in_worker_process:
+            return RemoteRun(self.id, self.config, source, log_path, view, resumed=True)
+        return ResumedRun(self.id, self.config, source, log_path, view)
 
     # ------------------------------------------------------------- the current run
 
@@ -154,7 +172,11 @@ class Session:
 
     @property
     def engine(self) -> SlamEngine:
-        return self._run.engine
+        """The run's engine; not here when the run is in a worker process."""
+        run = self._run
+        if isinstance(run, RemoteRun):
+            raise AttributeError("this session's engine runs in a worker process")
+        return run.engine
 
     @property
     def view(self) -> LiveView:
@@ -176,8 +198,10 @@ class Session:
 
     # ------------------------------------------------------------ synchronous core
 
-    def step_blocking(self) -> float:
+    def step_blocking(self, budget_s: float = 0.0) -> float:
         """One step (see :meth:`SessionRun.step`); returns the robot time it took (s).
+        ``budget_s``: a run in a worker process steps on for up to that long (the round
+        trip to the worker is paid once for all of them).
 
         A step that ends the run saves the final snapshot, then sets the state
         (finished / disconnected / failed). An ended run lets its robot go; one that lost
@@ -188,7 +212,11 @@ class Session:
         with self._lock:
             if not self.state.active:
                 return 0.0
-            outcome = self._run.step(self.state)
+            run = self._run
+            if isinstance(run, RemoteRun):
+                outcome = run.step_batch(self.state, budget_s)
+            else:
+                outcome = run.step(self.state)
             if outcome.disk_full:
                 # Give the reserve back so that the final snapshot, and deletes, find room;
                 # the run carries on from its log once there is room again.
@@ -227,8 +255,7 @@ class Session:
         with self._lock:
             with contextlib.suppress(OSError, LinkError):  # the log's last flush may fail
                 self._run.close()
-            log_path = self._storage.session_log_path(self.id)
-            self._run = ResumedRun(self.id, self.config, self._open_source(), log_path, self.view)
+            self._run = self._open_resumed(self.view)
             self._restored_from = SessionState.PAUSED
             self._rebuilt.clear()
         self.rebuild_blocking()
@@ -267,11 +294,16 @@ class Session:
         run = self._run
         try:
             with self._lock:
-                if self._rebuilt.is_set() or not isinstance(run, ResumedRun):
+                rebuilt: ResumedRun | RemoteRun | None = (
+                    run if isinstance(run, ResumedRun) else None
+                )
+                if isinstance(run, RemoteRun) and run.resumed:
+                    rebuilt = run
+                if self._rebuilt.is_set() or rebuilt is None:
                     return
                 was = self._restored_from or SessionState.PAUSED
                 try:
-                    if self.closed or not run.rebuild(lambda: self.closed):
+                    if self.closed or not rebuilt.rebuild(lambda: self.closed):
                         return
                 except Exception as error:
                     log.exception("session %s could not be rebuilt from its log", self.id)
@@ -352,9 +384,7 @@ class Session:
             reason = self._run.finish_reason
             if self.steps == 0:
                 return Capture(state, error, reason, 0, stats, None, final=False)
-            if rebuild:
-                self.view.apply_tiles(self.engine.settle_free_space())
-            grid = self._run.snapshot_map(rebuild)
+            grid = self._run.capture_map(rebuild)
             stats = nan_to_none(self.stats())  # again: with the coverage measured on ``grid``
             return Capture(state, error, reason, self.steps, stats, grid, final=rebuild)
 
@@ -617,7 +647,7 @@ class Session:
             settings={
                 **self.config.to_json(),
                 "speed": self.speed,
-                "rectilinear_walls": self.engine.settings.rectilinear_walls,  # in effect
+                "rectilinear_walls": self._run.settings.rectilinear_walls,  # in effect
             },
             state=self.state,
             steps=self.steps,
@@ -938,7 +968,10 @@ class Session:
                     await self._wait_for_wake()
                     continue
                 started = time.monotonic()
-                robot_dt = await self._in_worker(self.step_blocking)
+                batch = functools.partial(
+                    self.step_blocking, STEP_BATCH_S if self.speed == 0 else 0
+                )
+                robot_dt = await self._in_worker(batch)
                 self._notify()
                 if await self._paused_by_a_full_disk():
                     continue  # the loop ends: the session is paused

@@ -29,6 +29,7 @@ from backend.links.replay_link import ReplayLink
 from backend.links.sim_link import open_sim_link
 from backend.logs.base import LogFormatError
 from backend.logs.open_log import open_log
+from backend.service import session_worker
 from backend.service.config import ServiceSettings
 from backend.service.disk_space import DiskFullError, is_disk_full
 from backend.service.errors import ControlError, ServiceError
@@ -72,6 +73,8 @@ class SessionManager:
         self._workers = ThreadPoolExecutor(
             max_workers=settings.max_running_sessions + 4, thread_name_prefix="session"
         )
+        if settings.session_processes:
+            session_worker.prestart()
         self._restore()
 
     def _restore(self) -> None:
@@ -120,6 +123,7 @@ class SessionManager:
             executor=self._workers,
             restored=record if carries_on else None,
             idle_pause_s=self.settings.idle_pause_s,
+            worker_process=self.settings.session_processes,
         )
         if carries_on:
             self.storage.update_session(record.id, state=session.state, error=session.error)
@@ -191,6 +195,7 @@ class SessionManager:
                     snapshot_interval_s=self.settings.snapshot_interval_s,
                     executor=self._workers,
                     idle_pause_s=self.settings.idle_pause_s,
+                    worker_process=self.settings.session_processes,
                 )
         except LogFormatError as error:
             raise ServiceError(
@@ -316,6 +321,7 @@ class SessionManager:
                 meta={"source": "replay", "log": log_id},
                 kind="replay",
                 recorded_start=log.header.start_pose,
+                replay_path=path,
             )
 
         return open_source

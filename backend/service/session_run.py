@@ -39,6 +39,7 @@ from backend.sim.coverage import ReachableFloor, coverage, reachable_floor
 from backend.sim.world import World
 from backend.slam.engine import ORIGIN, SlamEngine, SlamEstimate
 from backend.slam.grid_map import OccupancyGrid
+from backend.slam.live_map import ChangedTile
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, relative, wrap_angle
 from backend.slam.settings import UPDATE_THRESHOLDS, SlamSettings
@@ -50,6 +51,11 @@ RATE_WINDOW_STEPS = 20  # scans per second is measured over the last this many s
 # per interval, and at most this share of the time (a 4096² world's floor takes a second).
 COVERAGE_INTERVAL_S = 1.0
 COVERAGE_TIME_SHARE = 0.05
+# The live map's changed tiles cost more than a filter step, and viewers are drawn a few dozen
+# times a second at most: while steps come faster, they are pulled from the engine at most
+# once per interval (each pull brings everything since the last), and at once when the run
+# may stand still after a step (a single step, a teleop run waiting for a key).
+TILE_PULL_INTERVAL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -92,6 +98,7 @@ class Source:
     meta: dict[str, Any] = field(default_factory=dict)  # for the log header
     kind: str = "sim"  # "sim" | "replay" | "ev3": a replay that runs out has finished
     recorded_start: Pose | None = None  # a replayed log's first pose in its world, if it says
+    replay_path: Path | None = None  # the replayed log's file (a worker process opens it again)
 
     @property
     def start_pose(self) -> Pose | None:
@@ -189,6 +196,8 @@ class SessionRun:
         self._phase: str | None = None  # "scanning" or "moving" while a step waits on the robot
         self._brakes = 0  # stops so far: one since a step decided its moves drops them
         self._step_ends: deque[float] = deque(maxlen=RATE_WINDOW_STEPS)
+        self._tiles_due = -math.inf  # time.monotonic() from which a step pulls the tiles again
+        self._tiles_pending = False  # a step since the last pull changed the map unseen
         meta = {**source.meta, "session": session_id, "seed": config.seed}
         if start is not None:  # a replay of this session's log maps in the same frame
             meta[START_KEY] = list(start)
@@ -265,6 +274,8 @@ class SessionRun:
         except Exception as error:
             return self._failed(error)
         self.last_actions = actions
+        if state is not SessionState.RUNNING or not actions:
+            self.publish_tiles()  # the next step may be a while: the viewers see this map now
         robot_dt_s = _elapsed_s(robot_time_before, link.robot_time_s)
         if actions is None:
             return self._finished(FinishReason.EXPLORED, robot_dt_s)
@@ -385,9 +396,23 @@ class SessionRun:
             best = estimate.best_pose
             self.last_position_error_m = math.hypot(best.x - in_map.x, best.y - in_map.y)
             truth_map = (in_map.x, in_map.y, wrap_angle(in_map.theta))
-        self.view.apply(estimate, truth_map)
+        tiles = self._pull_tiles() if time.monotonic() >= self._tiles_due else None
+        self._tiles_pending = tiles is None
+        self.view.apply(estimate, truth_map, tiles)
         self._measure_live_coverage()
         self.view.set_status(state, self.stats())
+
+    def _pull_tiles(self) -> list[ChangedTile]:
+        """The live map's tiles changed since the last pull (``engine.changed_tiles``)."""
+        self._tiles_due = time.monotonic() + TILE_PULL_INTERVAL_S
+        self._tiles_pending = False
+        return self.engine.changed_tiles()
+
+    def publish_tiles(self) -> None:
+        """Give the viewers the tiles that steps since the last pull held back (between two
+        steps; a pause or finish need not: settling the free space sends every tile)."""
+        if self._tiles_pending:
+            self.view.apply_tiles(self._pull_tiles())
 
     def _measure_live_coverage(self) -> None:
         """The live map's coverage, when due (see COVERAGE_INTERVAL_S)."""
@@ -398,6 +423,19 @@ class SessionRun:
         self._measure_coverage(self.engine.best_map(rebuild=False))
         took_s = time.monotonic() - started
         self._coverage_due = started + max(COVERAGE_INTERVAL_S, took_s / COVERAGE_TIME_SHARE)
+
+    @property
+    def settings(self) -> SlamSettings:
+        """The engine's settings (what the record shows as in effect)."""
+        return self.engine.settings
+
+    def capture_map(self, rebuild: bool) -> OccupancyGrid:
+        """What a snapshot reads between two steps: with ``rebuild``, the free space settled
+        first (its redrawn tiles go to the viewers, so that they see what the files hold),
+        then :meth:`snapshot_map`."""
+        if rebuild:
+            self.view.apply_tiles(self.engine.settle_free_space())
+        return self.snapshot_map(rebuild)
 
     def snapshot_map(self, rebuild: bool) -> OccupancyGrid:
         """The map a snapshot writes (``engine.best_map``); the coverage figure is measured

@@ -112,6 +112,20 @@ class StatsHistory:
                 self._append(taken)
         return True
 
+    def merge_rows(self, rows: Sequence[Row]) -> None:
+        """Take rows another history recorded (a session's worker process keeps the original,
+        and sends its rows from its newest one sent before): rows of newer steps are
+        appended, one of the newest step replaces it, older ones are already here."""
+        with self._lock:
+            for row in rows:
+                count = len(self._rows) // _WIDTH
+                newest = int(self._rows[(count - 1) * _WIDTH]) if count else -1
+                step = int(row[0])
+                if step == newest:
+                    self._rows[(count - 1) * _WIDTH :] = array("d", row)
+                elif step > newest:
+                    self._append(tuple(row))
+
     def _append(self, row: Row) -> None:
         count = len(self._rows) // _WIDTH
         if count and int(self._rows[(count - 1) * _WIDTH]) % self._stride:

@@ -32,6 +32,7 @@ API (stable; the live service and the offline runner call it):
 
     engine = SlamEngine(sensor, SlamSettings.for_sensor(sensor, particles=100), start_pose)
     estimate = engine.update(observation)    # -> SlamEstimate, once per scan
+    tiles = engine.changed_tiles()           # -> tiles changed since the last call, per frame
     grid = engine.best_map()                 # -> OccupancyGrid (dense, rows-down, + trajectory)
     engine.memory_bytes_per_particle()
 
@@ -50,7 +51,7 @@ import numpy as np
 
 from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams
 from backend.slam.grid_map import OccupancyGrid
-from backend.slam.live_map import Call, ChangedTile, LiveMap
+from backend.slam.live_map import CallLog, ChangedTile, LiveMap
 from backend.slam.loop_closure import LoopCloser
 from backend.slam.map_hygiene import CONFIRMED_FACTOR
 from backend.slam.map_rebuild import dense_grid, free_layer_along, hits_along
@@ -84,7 +85,6 @@ class SlamEstimate:
     covariance: np.ndarray
     effective_sample_size: float
     particles: np.ndarray  # (N, 4): x, y, theta, weight (weights sum to 1)
-    changed_tiles: list[ChangedTile]  # tiles of the best map that differ from the last call's
     scan_points_m: np.ndarray  # (B, 2) beam end points from the best pose; NaN rows: no return
     best_index: int
     # The best particle's path, one row (t, x, y, theta) per update call: rows path_from … of
@@ -143,8 +143,7 @@ class SlamEngine:
             LoopCloser(sensor, self._motion, s.loop_closure) if s.loop_closure else None
         )
         self._closed: tuple[tuple[int, int], np.ndarray] | None = None  # cached final path
-        self._calls: list[Call] = []  # (t, processed step, odometry since it) per update call
-        self._call_steps: list[int] = []  # the processed step of each call, for bisecting
+        self._calls = CallLog()  # (t, processed step, odometry since it) per update call
         self._live = LiveMap(
             s.resolution_m,
             s.tile_size_cells,
@@ -184,8 +183,7 @@ class SlamEngine:
             self._scans.append(ranges)
             self._scan_odometry.append(local)
         since = relative(self._last_odom, local)
-        self._calls.append((float(observation.t), len(self._history) - 1, since))
-        self._call_steps.append(len(self._history) - 1)
+        self._calls.append(float(observation.t), len(self._history) - 1, since)
         estimate = self._estimate(observation.t, ranges, since, resampled, processed, local)
         self._step += 1
         return estimate
@@ -323,9 +321,7 @@ class SlamEngine:
             np.where(returned, ranges, np.nan),
             np.asarray(self.sensor.beam_angles_rad),
         )
-        path_from, path = self._live.revised_path(
-            self._history, self._best, self._calls, self._call_steps
-        )
+        path_from, path = self._live.revised_path(self._history, self._best, self._calls)
         return SlamEstimate(
             step=self._step,
             t=float(t),
@@ -335,7 +331,6 @@ class SlamEngine:
             covariance=covariance,
             effective_sample_size=effective_sample_size(w),
             particles=np.column_stack([poses, w]),
-            changed_tiles=self._live.changed_tiles(self._hits, self._best_map_id(), self._free),
             scan_points_m=np.column_stack([ex[0], ey[0]]),
             best_index=self._best,
             path_from=path_from,
@@ -351,6 +346,16 @@ class SlamEngine:
     def _best_map_id(self) -> int:
         """The best particle's hit map (map 0 in single mode)."""
         return int(self._map_ids[self._best])
+
+    def changed_tiles(self) -> list[ChangedTile]:
+        """Tiles of the live map (best particle's hits plus the free layer, cleaned by the map
+        hygiene) that differ from what the last call returned, in ascending (tx, ty).
+
+        Not part of every update: the tiles cost more than the filter step itself, and a
+        viewer is drawn at most a few dozen times a second, so the service calls this when it
+        is about to publish. Calls may be as far apart as one likes: each returns everything
+        that changed since the one before (a client copy then equals :meth:`full_map_tiles`)."""
+        return self._live.changed_tiles(self._hits, self._best_map_id(), self._free)
 
     def full_map_tiles(self) -> list[ChangedTile]:
         """Every tile of the best map (for a client that connects mid-run)."""
@@ -372,16 +377,11 @@ class SlamEngine:
 
         Without loop closure these are the rows the live map keeps up to date as the path
         changes (the same ``compose`` of the same poses), so a long run is not read again."""
-        if not self._calls:
+        if not len(self._calls):
             return np.zeros((0, 4))
         if self._loop_closer is None:
             return self._live.path_rows()
-        path = self.final_path()
-        rows = []
-        for t, k, since in self._calls:
-            pose = compose(Pose(*path[k]), since)
-            rows.append((t, pose.x, pose.y, pose.theta))
-        return np.array(rows, dtype=np.float64)
+        return self._calls.rows(self.final_path())
 
     def final_path(self) -> np.ndarray:
         """``(processed scans, 3)``: the best particle's path, with loops closed if the
@@ -443,7 +443,7 @@ class SlamEngine:
             # the rebuilt one, and best_map(rebuild=True) need not build it again.
             self._settled = True
             self._live.resend_all_tiles()
-        return self._live.changed_tiles(self._hits, self._best_map_id(), self._free)
+        return self.changed_tiles()
 
     # ------------------------------------------------------------------ memory
 

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from backend.slam.kernels import beams as beam_kernels
+
 TURRET_ANGLES_RAD: tuple[float, ...] = tuple(math.radians(10.0 * i) for i in range(36))
 """The student project's scan: 36 readings at 10 degree steps, turret angle 0 looking forward."""
 
@@ -108,10 +110,17 @@ def sensor_origins(poses: np.ndarray, sensor: SensorGeometry) -> tuple[np.ndarra
 def beam_endpoints(
     poses: np.ndarray, sensor: SensorGeometry, ranges_m: np.ndarray, beam_angles_rad: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Endpoints ``(N, B)`` of beams of ``ranges_m`` (B,) from each of ``poses`` (N, 3)."""
-    sx, sy = sensor_origins(poses, sensor)
-    angles = poses[:, 2:3] + beam_angles_rad[None, :]
-    return sx[:, None] + ranges_m * np.cos(angles), sy[:, None] + ranges_m * np.sin(angles)
+    """Endpoints ``(N, B)`` of beams of ``ranges_m`` (B,) from each of ``poses`` (N, 3): the
+    sensor's position plus the range along the beam's map-frame angle (a compiled loop,
+    ``kernels.beams``)."""
+    ox, oy = sensor.offset_m
+    return beam_kernels.endpoints(
+        np.ascontiguousarray(poses, dtype=np.float64),
+        float(ox),
+        float(oy),
+        np.ascontiguousarray(ranges_m, dtype=np.float64).reshape(-1),
+        np.ascontiguousarray(beam_angles_rad, dtype=np.float64).reshape(-1),
+    )
 
 
 def returned_beams(ranges_m: np.ndarray, sensor: SensorGeometry) -> np.ndarray:

@@ -22,12 +22,13 @@ sum of log-likelihoods is scaled by ``gain`` (< 1 tempers it).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams, sensor_origins
-from backend.slam.kernels.likelihood import nearest_obstacle_d2
+from backend.slam.geometry import SensorGeometry, returned_beams, sensor_origins
+from backend.slam.kernels.likelihood import beam_nearest_d2
 from backend.slam.tile_map import TiledMaps
 
 
@@ -54,32 +55,54 @@ class LikelihoodField:
         poses: np.ndarray,
         ranges_m: np.ndarray,
         sensor: SensorGeometry,
+        beams: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
-        """log p(scan | pose_i, map_i) up to a constant, for every particle: shape (N,)."""
+        """log p(scan | pose_i, map_i) up to a constant, for every particle: shape (N,).
+
+        ``beams``: :meth:`scored_beams` of this scan, when the caller scores it many times
+        (the scan matcher)."""
         total = np.zeros(poses.shape[0])
         if self.no_return_step_m is not None:
             total += self.no_return_log_likelihood(maps, map_ids, poses, ranges_m, sensor)
-        beams = np.flatnonzero(returned_beams(ranges_m, sensor))
-        if beams.size == 0:
+        ranges, angles = beams if beams is not None else self.scored_beams(ranges_m, sensor)
+        if ranges.size == 0:
             return total
-        if beams.size > self.max_beams:
-            beams = beams[np.linspace(0, beams.size - 1, self.max_beams).round().astype(np.int64)]
-        angles = np.asarray(sensor.beam_angles_rad)[beams]
-        ex, ey = beam_endpoints(poses, sensor, ranges_m[beams], angles)
         res = maps.resolution_m
         # (N, B): squared distance, in cells, from every end point to the nearest obstacle
         # within the window of its particle's map (a compiled loop over the window's cells).
-        d2 = nearest_obstacle_d2(
+        ox, oy = sensor.offset_m
+        d2 = beam_nearest_d2(
             *maps.tables(),
             _as_int64(map_ids),
-            ex / res,
-            ey / res,
+            np.ascontiguousarray(poses, dtype=np.float64),
+            float(ox),
+            float(oy),
+            ranges,
+            angles,
+            res,
             int(self.window_cells),
             float(self.occupied_log_odds),
         )
-        nearest2 = d2.astype(np.float64) * (res * res)
-        per_beam = np.log(np.exp(-nearest2 / (2.0 * self.sigma_m**2)) + self.z_rand)
+        # log(exp(-d² / 2 sigma²) + z_rand) per beam, d in metres (in place: one buffer).
+        per_beam = np.multiply(d2, res * res, dtype=np.float64)
+        np.negative(per_beam, out=per_beam)
+        np.divide(per_beam, 2.0 * self.sigma_m**2, out=per_beam)
+        np.exp(per_beam, out=per_beam)
+        np.add(per_beam, self.z_rand, out=per_beam)
+        np.log(per_beam, out=per_beam)
         return total + self.gain * per_beam.sum(axis=-1)
+
+    def scored_beams(
+        self, ranges_m: np.ndarray, sensor: SensorGeometry
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Ranges and angles ``(B,)`` of the beams scored: those with a return, at most
+        ``max_beams`` of them evenly spread."""
+        ranges_m = np.asarray(ranges_m, dtype=np.float64)
+        beams = np.flatnonzero(returned_beams(ranges_m, sensor))
+        if beams.size > self.max_beams:
+            beams = beams[_spread(beams.size, self.max_beams)]
+        angles = np.asarray(sensor.beam_angles_rad, dtype=np.float64)[beams]
+        return ranges_m[beams], angles
 
     def no_return_log_likelihood(
         self,
@@ -117,6 +140,14 @@ class LikelihoodField:
         )
         blocked = (level >= self.occupied_log_odds).any(axis=-1)
         return self.gain * np.log(self.z_rand) * blocked.sum(axis=-1)
+
+
+@functools.lru_cache(maxsize=64)
+def _spread(count: int, keep: int) -> np.ndarray:
+    """``keep`` evenly spread indices of ``count`` (read-only: the cache hands it out)."""
+    chosen = np.linspace(0, count - 1, keep).round().astype(np.int64)
+    chosen.flags.writeable = False
+    return chosen
 
 
 def _as_int64(map_ids: np.ndarray) -> np.ndarray:

@@ -1,10 +1,12 @@
 """What the live viewers are sent of the best particle's map and path: only what changed.
 
-Every update call sends the tiles of the best map that differ from what was sent
-last, and the rows of the best particle's path that differ from the path sent
-last. When the best particle switches, both are a small delta: maps share their
-tiles copy-on-write and lineages share their past, so the two best maps differ
-in a few tiles and the two paths only in their recent steps.
+Every update call sends the rows of the best particle's path that differ from the
+path sent last; the tiles of the best map that differ from what was sent last are
+asked for apart (``SlamEngine.changed_tiles``), when a viewer's frame is due: they
+cost more than the filter step, and any number of steps in between makes one delta.
+When the best particle switches, both are a small delta: maps share their tiles
+copy-on-write and lineages share their past, so the two best maps differ in a few
+tiles and the two paths only in their recent steps.
 
 The tiles are sent cleaned (``live_hygiene``): lone occupied dots and free rays beyond
 the walls are sent as unknown, as the exports write them; a tile whose cleaning changed
@@ -13,7 +15,6 @@ because of a change near it is sent too. The map itself keeps every cell.
 
 from __future__ import annotations
 
-import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from backend.slam.live_hygiene import LiveHygiene, clean_tiles
 from backend.slam.map_hygiene import CONFIRMED_FACTOR
 from backend.slam.occupancy_mapping import InverseSensorModel, display_bytes
-from backend.slam.pose import Pose, compose
+from backend.slam.pose import Pose, compose_rows
 from backend.slam.tile_map import TiledMaps
 from backend.slam.trajectory import AncestryTrajectories
 
@@ -47,8 +48,54 @@ class ChangedTile:
     cells: np.ndarray
 
 
-# One entry per update call: (t, index of the processed step it follows, odometry since it).
-Call = tuple[float, int, Pose]
+class CallLog:
+    """One row per update call: its time, the processed step it follows, and the odometry
+    since that step; growing arrays, so that a path's rows are composed in one numpy call."""
+
+    def __init__(self) -> None:
+        self._t = np.empty(256, dtype=np.float64)
+        self._steps = np.empty(256, dtype=np.int64)
+        self._since = np.empty((256, 3), dtype=np.float64)
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def append(self, t: float, step: int, since: Pose) -> None:
+        if self._count == self._t.size:
+            capacity = 2 * self._t.size
+            self._t = np.resize(self._t, capacity)
+            self._steps = np.resize(self._steps, capacity)
+            self._since = np.resize(self._since, (capacity, 3))
+        self._t[self._count] = t
+        self._steps[self._count] = step
+        self._since[self._count] = since
+        self._count += 1
+
+    @property
+    def t(self) -> np.ndarray:
+        return self._t[: self._count]
+
+    @property
+    def steps(self) -> np.ndarray:
+        """The processed step each call follows (ascending)."""
+        return self._steps[: self._count]
+
+    @property
+    def since(self) -> np.ndarray:
+        """``(calls, 3)``: the odometry since that step (x, y, theta)."""
+        return self._since[: self._count]
+
+    def rows(self, path: np.ndarray, first_call: int = 0) -> np.ndarray:
+        """Rows ``t, x, y, theta`` from call ``first_call`` on: each call's step of ``path``
+        (poses ``(steps, 3)`` from the step of ``first_call``) composed with the odometry
+        since it."""
+        steps = self.steps[first_call:]
+        out = np.empty((steps.size, 4), dtype=np.float64)
+        if steps.size:
+            out[:, 0] = self.t[first_call:]
+            out[:, 1:] = compose_rows(path[steps - steps[0]], self.since[first_call:])
+        return out
 
 
 class LiveMap:
@@ -162,24 +209,14 @@ class LiveMap:
     # -------------------------------------------------------------------- path
 
     def revised_path(
-        self,
-        history: AncestryTrajectories,
-        best: int,
-        calls: list[Call],
-        call_steps: list[int],
+        self, history: AncestryTrajectories, best: int, calls: CallLog
     ) -> tuple[int, np.ndarray]:
         """(first call, rows t, x, y, theta) of the best particle's path, one row per update
-        call from the first that differs from the path last sent; ``call_steps`` is the
-        processed step of each call, for bisecting."""
+        call from the first that differs from the path last sent."""
         first_step = history.revise(best, self._path)
-        first_call = min(bisect.bisect_left(call_steps, first_step), len(calls) - 1)
-        base = call_steps[first_call]
-        poses = history.poses_at(self._path, base)
-        rows = []
-        for t, k, since in calls[first_call:]:
-            pose = compose(Pose(*poses[k - base]), since)
-            rows.append((t, pose.x, pose.y, pose.theta))
-        revised = np.array(rows, dtype=np.float64).reshape(-1, 4)
+        steps = calls.steps
+        first_call = min(int(np.searchsorted(steps, first_step, side="left")), len(calls) - 1)
+        revised = calls.rows(history.poses_at(self._path, int(steps[first_call])), first_call)
         self._keep_rows(first_call, revised)
         return first_call, revised
 

@@ -20,11 +20,13 @@ touched in a single point excluded), in a compiled loop (``kernels.rays``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams, sensor_origins
+from backend.slam.kernels import beams as beam_kernels
 from backend.slam.kernels import rays as ray_kernels
 from backend.slam.tile_map import TiledMaps, sorted_unique
 
@@ -96,12 +98,19 @@ def integrate_hits(
     beams = returned_beams(ranges_m, sensor)
     if not beams.any():
         return
-    angles = np.asarray(sensor.beam_angles_rad)[beams]
-    ex, ey = beam_endpoints(poses, sensor, ranges_m[beams], angles)
-    ix, iy = maps.cell_of(ex, ey)
-    ids = np.broadcast_to(np.asarray(map_ids, dtype=np.int64)[:, None], ix.shape)
-    # One hit per cell and scan: many laser beams ending in one cell are one observation.
-    m, cx, cy = unique_cells(ids.ravel(), ix.ravel(), iy.ravel())
+    angles = np.asarray(sensor.beam_angles_rad, dtype=np.float64)[beams]
+    ox, oy = sensor.offset_m
+    # The end points' cells, one hit per cell and scan: many laser beams ending in one cell
+    # are one observation (a compiled loop, ``kernels.beams``).
+    m, cx, cy = beam_kernels.hit_cells(
+        np.ascontiguousarray(map_ids, dtype=np.int64).reshape(-1),
+        np.ascontiguousarray(poses, dtype=np.float64),
+        float(ox),
+        float(oy),
+        np.ascontiguousarray(ranges_m, dtype=np.float64)[beams],
+        angles,
+        maps.resolution_m,
+    )
     maps.add(m, cx, cy, model.log_odds_hit, cells_unique=True)
 
 
@@ -148,7 +157,27 @@ def free_rays(
 
     Returned beams clear up to their end; beams without a return clear up to the sensor's
     range (capped by ``model.free_range_m``). ``beam_stride = k`` keeps every k-th beam.
+    A compiled loop (``kernels.beams``); :func:`free_rays_numpy` is the same in numpy.
     """
+    ox, oy = sensor.offset_m
+    reach = math.inf if model.free_range_m is None else float(model.free_range_m)
+    return beam_kernels.free_rays(
+        np.ascontiguousarray(pose, dtype=np.float64).reshape(3),
+        np.ascontiguousarray(ranges_m, dtype=np.float64).reshape(-1),
+        np.ascontiguousarray(sensor.beam_angles_rad, dtype=np.float64),
+        float(ox), float(oy), float(sensor.min_range_m), float(sensor.max_range_m),
+        reach, int(beam_stride),
+    )  # fmt: skip
+
+
+def free_rays_numpy(
+    pose: np.ndarray,
+    ranges_m: np.ndarray,
+    sensor: SensorGeometry,
+    model: InverseSensorModel,
+    beam_stride: int = 1,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`free_rays` in numpy (the reference the tests compare the kernel with)."""
     ranges = np.asarray(ranges_m, dtype=np.float64)
     hit = returned_beams(ranges, sensor)
     no_return = np.isnan(ranges) | (np.nan_to_num(ranges, nan=0.0) >= sensor.max_range_m)
@@ -221,15 +250,29 @@ def free_cells(
     beams, sx, sy, ex, ey = free_rays(pose, ranges_m, sensor, model, beam_stride)
     if beams.size == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    seg, ix, iy, keep = ray_cells(sx, sy, ex, ey, resolution_m)
+    if evidence_offset is None:
+        # Traversal, blocking against one map and the distinct cells: one compiled loop.
+        maps, map_id = evidence if evidence is not None else (_NO_EVIDENCE, 0)
+        return ray_kernels.cleared_cells(
+            sx / resolution_m, sy / resolution_m, ex / resolution_m, ey / resolution_m,
+            *maps.tables(), map_id, evidence is not None,
+            model.blocking_log_odds, model.guard_cells,
+        )  # fmt: skip
+    seg, ix, iy, clears = ray_cells(sx, sy, ex, ey, resolution_m)
+    level = np.zeros(0, dtype=np.float32)  # the evidence along the rays, if checked
     if evidence is not None:
         maps, map_id = evidence
         level = maps.lookup(np.array(map_id), ix, iy)
         if evidence_offset is not None:
             level = level + evidence_offset.lookup(np.array(0), ix, iy)
-        keep &= ~blocked_rays(seg, level, beams.size, model)[seg]
-    _, cx, cy = unique_cells(np.zeros(int(keep.sum()), dtype=np.int64), ix[keep], iy[keep])
-    return cx, cy
+    # The cells cleared by rays not blocked (:func:`blocked_rays`), each once (a compiled
+    # loop, ``kernels.rays``).
+    return ray_kernels.free_of_rays(
+        seg, ix, iy, clears, level, beams.size, model.blocking_log_odds, model.guard_cells
+    )
+
+
+_NO_EVIDENCE = TiledMaps(1, 1.0)  # stands in for the evidence maps when none is checked
 
 
 def integrate_scan(

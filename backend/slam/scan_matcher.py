@@ -51,13 +51,14 @@ class ScanMatcher:
         """Return improved poses ``(N, 3)`` and their log-likelihoods ``(N,)``."""
         n = poses.shape[0]
         current = poses.copy()
-        score = self.field.log_likelihood(maps, map_ids, current, ranges_m, sensor)
+        beams = self.field.scored_beams(ranges_m, sensor)  # the same in every round
+        score = self.field.log_likelihood(maps, map_ids, current, ranges_m, sensor, beams)
         steps = np.tile([self.step_xy_m, self.step_xy_m, self.step_theta_rad], (n, 1))
         ids = np.repeat(np.asarray(map_ids), len(_MOVES))
         for _ in range(self.iterations):
             candidates = current[:, None, :] + _MOVES[None, :, :] * steps[:, None, :]
             scores = self.field.log_likelihood(
-                maps, ids, candidates.reshape(-1, 3), ranges_m, sensor
+                maps, ids, candidates.reshape(-1, 3), ranges_m, sensor, beams
             ).reshape(n, len(_MOVES))
             best = np.argmax(scores, axis=1)
             best_score = scores[np.arange(n), best]

@@ -223,11 +223,10 @@ class TiledMaps:
         if ix.size == 0:
             return
         shift = self._shift
-        tx_min, ty_min = int(ix.min()) >> shift, int(iy.min()) >> shift
-        tx_max, ty_max = int(ix.max()) >> shift, int(iy.max()) >> shift
+        tx_min, ty_min, tx_max, ty_max = tile_kernels.tile_box(ix, iy, shift)
         self._grow_to(tx_min, ty_min, tx_max, ty_max)
         tx0, ty0 = (int(v) for v in self._origin_tile)
-        self._mark_used(np.array([ty_min, ty_max]) - ty0, np.array([tx_min, tx_max]) - tx0)
+        self._mark_used_box(ty_min - ty0, ty_max - ty0, tx_min - tx0, tx_max - tx0)
         cell_slots = np.empty(ix.size, dtype=np.int64)
         done = 0
         while True:
@@ -302,9 +301,13 @@ class TiledMaps:
 
     def _mark_used(self, rows: np.ndarray, cols: np.ndarray) -> None:
         """Widen the written part of the index to include these (root-relative) tiles."""
+        self._mark_used_box(int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max()))
+
+    def _mark_used_box(self, row_min: int, row_max: int, col_min: int, col_max: int) -> None:
+        """:meth:`_mark_used` for the tiles of a box (root-relative, inclusive)."""
         rows_used, cols_used = self._used_rows, self._used_cols
-        r0, r1 = int(rows.min()), int(rows.max()) + 1
-        c0, c1 = int(cols.min()), int(cols.max()) + 1
+        r0, r1 = row_min, row_max + 1
+        c0, c1 = col_min, col_max + 1
         if rows_used.stop > rows_used.start:
             r0, r1 = min(r0, rows_used.start), max(r1, rows_used.stop)
             c0, c1 = min(c0, cols_used.start), max(c1, cols_used.stop)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams
+from backend.slam.kernels import walls as wall_kernels
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,25 @@ class SegmentSettings:
 def wall_segments(
     ranges_m: np.ndarray, sensor: SensorGeometry, settings: SegmentSettings | None = None
 ) -> WallSegments:
-    """Fit straight walls to a scan: runs of neighbouring returns, split where they bend."""
+    """Fit straight walls to a scan: runs of neighbouring returns, split where they bend
+    (:func:`wall_segments_numpy`, in one compiled pass: ``kernels.walls``)."""
+    s = settings if settings is not None else SegmentSettings()
+    ranges_m = np.asarray(ranges_m, dtype=np.float64)
+    order, sorted_angles, wraps = _beam_order(sensor)
+    hit = returned_beams(ranges_m, sensor)[order]
+    ox, oy = sensor.offset_m
+    angle, angle_sd = wall_kernels.wall_segments(
+        ranges_m[order], sorted_angles, hit, float(ox), float(oy), wraps,
+        float(s.max_gap_m), float(s.split_m), int(s.min_points), float(s.min_length_m),
+        float(s.min_angle_sd_rad), float(sensor.noise_sd_m),
+    )  # fmt: skip
+    return WallSegments(angle, angle_sd)
+
+
+def wall_segments_numpy(
+    ranges_m: np.ndarray, sensor: SensorGeometry, settings: SegmentSettings | None = None
+) -> WallSegments:
+    """:func:`wall_segments` in numpy and Python (the reference the tests compare it with)."""
     s = settings if settings is not None else SegmentSettings()
     ranges_m = np.asarray(ranges_m, dtype=np.float64)
     order, sorted_angles, wraps = _beam_order(sensor)
@@ -188,6 +207,9 @@ class WallDirections:
         self._square = np.zeros(particles)
         self.outlier_share = outlier_share
         self.gain = gain
+        # The last _fit's (walls, headings, fit): the filter weighs a scan's walls and then
+        # adds them at the same headings, with the directions unchanged in between.
+        self._last_fit: tuple[WallSegments, np.ndarray, np.ndarray] | None = None
 
     def log_likelihood(self, headings_rad: np.ndarray, walls: WallSegments) -> np.ndarray:
         """Log weight factor ``(N,)`` of the scan's walls for particles at ``headings_rad``;
@@ -219,15 +241,17 @@ class WallDirections:
         precision = 1.0 / walls.angle_sd_rad**2
         known = np.abs(self._sum) > 0.0
         fit = self._fit(headings_rad, walls)
-        chance = np.where(
-            known[:, None], fit / (fit + self.outlier_share), self._consensus(walls)[None, :]
-        )
+        chance = fit / (fit + self.outlier_share)
+        if not known.all():  # a map's first walls: the consensus of the scan's walls
+            chance = np.where(known[:, None], chance, self._consensus(walls)[None, :])
+        self._last_fit = None  # the directions change
         self._sum += (chance * precision * np.exp(1j * quadrupled)).sum(axis=1)
         # The first walls set the direction: only later ones say whether the map is square.
         self._seen += np.where(known, len(walls), 0)
         self._square += np.where(known, chance.sum(axis=1), 0.0)
 
     def reorder(self, parents: np.ndarray) -> None:
+        self._last_fit = None
         self._sum = self._sum[parents]
         self._seen = self._seen[parents]
         self._square = self._square[parents]
@@ -241,9 +265,14 @@ class WallDirections:
         """How well each wall fits each particle's direction, ``(N, S)`` in (0, 1]: a von Mises
         density in four times the mismatch, 1 for a perfect fit (``exp(-d^2 / 2 sd^2)`` for a
         small mismatch ``d``)."""
+        last = self._last_fit
+        if last is not None and last[0] is walls and np.array_equal(last[1], headings_rad):
+            return last[2]
         quadrupled = 4.0 * (headings_rad[:, None] + walls.angle_rad[None, :])
         mismatch = np.angle(np.exp(1j * (quadrupled - np.angle(self._sum)[:, None])))
-        return np.exp((np.cos(mismatch) - 1.0) / (16.0 * walls.angle_sd_rad**2))
+        fit = np.exp((np.cos(mismatch) - 1.0) / (16.0 * walls.angle_sd_rad**2))
+        self._last_fit = (walls, np.array(headings_rad, copy=True), fit)
+        return fit
 
     def _consensus(self, walls: WallSegments) -> np.ndarray:
         """For a map's first walls: the chance ``(S,)`` that each follows the direction most

@@ -34,6 +34,7 @@ from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 from backend.service.access import TOKEN_COOKIE, AccessPolicy, new_token
 from backend.service.app import FRONTEND_DIST, create_app
+from backend.service.config import ServiceSettings
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 OUTPUT_DIR = REPO_ROOT / "test-output" / "e2e"
@@ -88,7 +89,12 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
     host, port = sock.getsockname()
     token = new_token()
     config = uvicorn.Config(
-        create_app(data_dir, access=AccessPolicy.for_bind(host, token)),
+        create_app(
+            data_dir,
+            # as `serve` runs them: simulated and replayed sessions in worker processes
+            settings=ServiceSettings(session_processes=True),
+            access=AccessPolicy.for_bind(host, token),
+        ),
         host=host,
         port=port,
         ws="websockets-sansio",

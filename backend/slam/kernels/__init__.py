@@ -1,18 +1,23 @@
 """Compiled kernels for the engine's hot loops (numba), each beside the numpy it replaces.
 
-The algorithm modules (``tile_map``, ``likelihood_field``, ``occupancy_mapping``,
-``resampling``) say *what* is computed, vectorised in numpy where that reads well; where a
+The algorithm modules (``tile_map``, ``geometry``, ``likelihood_field``,
+``occupancy_mapping``, ``wall_directions``, ``resampling``) say *what* is computed, vectorised in numpy where that reads well; where a
 loop over particles x beams x cells ran at numpy's per-call overhead, they call one kernel
 here instead, in one line. Each kernel module keeps the numpy version it replaces
 (``*_numpy``): the tests check that both give the same result (bit for bit where the
-arithmetic is the same).
+arithmetic is the same; the wall fits sum in another order, to the last bits).
 
 ``tiles``
     reading and writing cells of the copy-on-write tile maps;
 ``likelihood``
     the nearest obstacle around each beam's end point (the likelihood field's window);
 ``rays``
-    exact ray traversal, every cell a segment passes through.
+    exact ray traversal, every cell a segment passes through, and the cells that rays which
+    went through no wall clear;
+``beams``
+    beam end points for many poses, and the cells they end in, each once;
+``walls``
+    the straight walls of a scan (runs, split where they bend, line fits).
 
 Every kernel is ``@njit(cache=True, nogil=True)``: compiled once per install into
 ``__pycache__`` beside this package (or ``NUMBA_CACHE_DIR`` where that is read-only), and
@@ -29,8 +34,8 @@ import time
 def warm_up() -> float:
     """Compile, or load from the on-disk cache, every kernel; returns the seconds it took."""
     started = time.perf_counter()
-    from backend.slam.kernels import likelihood, rays, tiles
+    from backend.slam.kernels import beams, likelihood, rays, tiles, walls
 
-    for module in (tiles, likelihood, rays):
+    for module in (tiles, likelihood, rays, beams, walls):
         module.warm_up()
     return time.perf_counter() - started

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from backend.slam.kernels._jit import kernel
+from backend.slam.kernels.tiles import cell
 
 
 def traverse_cells_numpy(
@@ -93,6 +94,187 @@ def traverse_cells(
     return segment[:out], ix[:out], iy[:out]
 
 
+def free_of_rays_numpy(
+    seg: np.ndarray,
+    ix: np.ndarray,
+    iy: np.ndarray,
+    clears: np.ndarray,
+    level: np.ndarray,
+    ray_count: int,
+    blocking: float,
+    guard_cells: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct cells ``(ix, iy)`` (ascending by ix, then iy) that rays clear: cells
+    ``clears`` of the traversal (``seg`` ascending) of rays that went through no wall, a cell
+    whose evidence ``level`` (float32, per cell; empty: none checked) is at or above
+    ``blocking`` before the last ``guard_cells`` of the ray."""
+    keep = clears.copy()
+    if level.size:
+        cells_per_ray = np.bincount(seg, minlength=ray_count)
+        first_cell = np.cumsum(cells_per_ray) - cells_per_ray  # where each ray's cells begin
+        from_end = cells_per_ray[seg] - 1 - (np.arange(seg.size) - first_cell[seg])
+        wall = (level >= np.float32(blocking)) & (from_end > guard_cells)
+        blocked = np.zeros(ray_count, dtype=bool)
+        blocked[seg[wall]] = True
+        keep &= ~blocked[seg]
+    bias = 1 << 20
+    key = np.unique(((ix[keep] + bias) << 21) | (iy[keep] + bias))
+    return (key >> 21) - bias, (key & ((1 << 21) - 1)) - bias
+
+
+@kernel
+def free_of_rays(
+    seg: np.ndarray,
+    ix: np.ndarray,
+    iy: np.ndarray,
+    clears: np.ndarray,
+    level: np.ndarray,
+    ray_count: int,
+    blocking: float,
+    guard_cells: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`free_of_rays_numpy`, compiled. The cells kept are made distinct on a bitmap of
+    their bounding box (in key order as it is read out), or, for a box much larger than the
+    cells (long laser rays), by sorting."""
+    blocked = np.zeros(ray_count, dtype=np.bool_)
+    if level.size:
+        wall_level = np.float32(blocking)
+        start = 0
+        while start < seg.size:  # one ray at a time: its cells are seg[start:end]
+            end = start
+            while end < seg.size and seg[end] == seg[start]:
+                end += 1
+            for k in range(start, end):
+                if level[k] >= wall_level and end - 1 - k > guard_cells:
+                    blocked[seg[start]] = True
+                    break
+            start = end
+    keep = np.empty(seg.size, dtype=np.bool_)
+    count = 0
+    x_lo, x_hi, y_lo, y_hi = 0, -1, 0, -1
+    for k in range(seg.size):
+        keep[k] = clears[k] and not blocked[seg[k]]
+        if keep[k]:
+            if count == 0:
+                x_lo, x_hi, y_lo, y_hi = ix[k], ix[k], iy[k], iy[k]
+            x_lo, x_hi = min(x_lo, ix[k]), max(x_hi, ix[k])
+            y_lo, y_hi = min(y_lo, iy[k]), max(y_hi, iy[k])
+            count += 1
+    height = y_hi - y_lo + 1
+    box = (x_hi - x_lo + 1) * height
+    if box > 8 * count + 4096:
+        return _sorted_unique_cells(ix, iy, keep, count)
+    seen = np.zeros(box, dtype=np.bool_)
+    unique = 0
+    for k in range(seg.size):
+        if keep[k]:
+            at = (ix[k] - x_lo) * height + (iy[k] - y_lo)
+            if not seen[at]:
+                seen[at] = True
+                unique += 1
+    cx = np.empty(unique, dtype=np.int64)
+    cy = np.empty(unique, dtype=np.int64)
+    j = 0
+    for at in range(box):  # ascending ix, then iy
+        if seen[at]:
+            cx[j], cy[j] = x_lo + at // height, y_lo + at % height
+            j += 1
+    return cx, cy
+
+
+@kernel
+def _sorted_unique_cells(
+    ix: np.ndarray, iy: np.ndarray, keep: np.ndarray, count: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct cells ``keep`` (``count`` of them), ascending by ix, then iy, by sorting
+    one packed key per cell."""
+    bias = 1 << 20
+    keys = np.empty(count, dtype=np.int64)
+    c = 0
+    for k in range(ix.size):
+        if keep[k]:
+            keys[c] = ((ix[k] + bias) << 21) | (iy[k] + bias)
+            c += 1
+    keys.sort()
+    unique = 0
+    for k in range(count):
+        if k == 0 or keys[k] != keys[k - 1]:
+            keys[unique] = keys[k]
+            unique += 1
+    mask = (1 << 21) - 1
+    cx = np.empty(unique, dtype=np.int64)
+    cy = np.empty(unique, dtype=np.int64)
+    for k in range(unique):
+        cx[k] = (keys[k] >> 21) - bias
+        cy[k] = (keys[k] & mask) - bias
+    return cx, cy
+
+
+def cleared_cells_numpy(
+    u0: np.ndarray,
+    v0: np.ndarray,
+    u1: np.ndarray,
+    v1: np.ndarray,
+    index: np.ndarray,
+    pool: np.ndarray,
+    tx0: int,
+    ty0: int,
+    shift: int,
+    map_id: int,
+    check: bool,
+    blocking: float,
+    guard_cells: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct cells that rays ``(u0, v0) → (u1, v1)`` (in cells) clear: every cell each
+    one passes through but its end cell, unless the ray went through a wall of map ``map_id``
+    of the tile maps ``index, pool, …`` (``check``; see :func:`free_of_rays_numpy`)."""
+    from backend.slam.kernels.tiles import lookup_numpy
+
+    seg, ix, iy = traverse_cells_numpy(u0, v0, u1, v1)
+    end_ix = np.floor(u1).astype(np.int64)
+    end_iy = np.floor(v1).astype(np.int64)
+    clears = ~((ix == end_ix[seg]) & (iy == end_iy[seg]))
+    level = np.zeros(0, dtype=np.float32)
+    if check:
+        ids = np.full(ix.size, map_id, dtype=np.int64)
+        level = lookup_numpy(index, pool, tx0, ty0, shift, ids, ix, iy)
+    return free_of_rays_numpy(seg, ix, iy, clears, level, u0.size, blocking, guard_cells)
+
+
+@kernel
+def cleared_cells(
+    u0: np.ndarray,
+    v0: np.ndarray,
+    u1: np.ndarray,
+    v1: np.ndarray,
+    index: np.ndarray,
+    pool: np.ndarray,
+    tx0: int,
+    ty0: int,
+    shift: int,
+    map_id: int,
+    check: bool,
+    blocking: float,
+    guard_cells: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`cleared_cells_numpy`, compiled: the traversal, the evidence along it and the
+    cells kept, with no arrays handed back in between."""
+    seg, ix, iy = traverse_cells(u0, v0, u1, v1)
+    clears = np.empty(seg.size, dtype=np.bool_)
+    level = np.empty(seg.size if check else 0, dtype=pool.dtype)
+    for k in range(seg.size):
+        ray = seg[k]
+        clears[k] = not (ix[k] == np.floor(u1[ray]) and iy[k] == np.floor(v1[ray]))
+        if check:
+            level[k] = cell(index, pool, tx0, ty0, shift, map_id, ix[k], iy[k])
+    return free_of_rays(seg, ix, iy, clears, level, u0.size, blocking, guard_cells)
+
+
 def warm_up() -> None:
     ends = np.zeros(1)
-    traverse_cells(ends, ends, ends + 2.5, ends + 1.5)
+    seg, ix, iy = traverse_cells(ends, ends, ends + 2.5, ends + 1.5)
+    clears = np.ones(seg.size, dtype=np.bool_)
+    free_of_rays(seg, ix, iy, clears, np.zeros(seg.size, dtype=np.float32), 1, 2.5, 2)
+    free_of_rays(seg, ix, iy, clears, np.zeros(0, dtype=np.float32), 1, 2.5, 2)
+    index, pool = np.zeros((1, 1, 1), dtype=np.int32), np.zeros((1, 2, 2), dtype=np.float32)
+    cleared_cells(ends, ends, ends + 2.5, ends + 1.5, index, pool, 0, 0, 1, 0, True, 2.5, 2)

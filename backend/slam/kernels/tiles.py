@@ -74,7 +74,18 @@ def cell(
 
 
 # ------------------------------------------------------------------ writing
-# ``TiledMaps.add`` runs these two in turn; ``TiledMaps.add_numpy`` is the numpy version.
+# ``TiledMaps.add`` runs these in turn; ``TiledMaps.add_numpy`` is the numpy version.
+
+
+@kernel
+def tile_box(ix: np.ndarray, iy: np.ndarray, shift: int) -> tuple[int, int, int, int]:
+    """``(tx_min, ty_min, tx_max, ty_max)``: the tiles that cells ``(ix, iy)`` (at least one)
+    fall in, as a box (``ix.min() >> shift`` …, in one pass)."""
+    x_lo, x_hi, y_lo, y_hi = ix[0], ix[0], iy[0], iy[0]
+    for k in range(1, ix.size):
+        x_lo, x_hi = min(x_lo, ix[k]), max(x_hi, ix[k])
+        y_lo, y_hi = min(y_lo, iy[k]), max(y_hi, iy[k])
+    return x_lo >> shift, y_lo >> shift, x_hi >> shift, y_hi >> shift
 
 
 @kernel
@@ -173,31 +184,42 @@ def reorder_tiles(
     """Map ``i`` takes map ``parents[i]``'s slot at each tile ``(rows[k], cols[k])`` (root-
     relative) of the index; reference counts follow, and a tile where every map now holds
     the same slot is no longer marked in ``differ``. Returns the slots no map references
-    any more (for the free stack). ``TiledMaps.reorder_numpy`` is the numpy version."""
-    maps = index.shape[0]
-    before = np.empty(maps, dtype=index.dtype)
-    released = np.empty(maps * rows.size, dtype=np.int64)
-    count = 0
-    for k in range(rows.size):
-        r, c = rows[k], cols[k]
-        for i in range(maps):
-            before[i] = index[i, r, c]
-        same = True
-        for i in range(maps):
-            slot = before[parents[i]]
-            index[i, r, c] = slot
-            same = same and slot == before[parents[0]]
+    any more (for the free stack, which sorts them). ``TiledMaps.reorder_numpy`` is the
+    numpy version.
+
+    Map by map, so that each pass reads one map's table where it was written (a slot sits
+    at one tile only, so the tiles may be taken in any order)."""
+    maps, tiles = index.shape[0], rows.size
+    before = np.empty((maps, tiles), dtype=index.dtype)
+    for i in range(maps):
+        for k in range(tiles):
+            before[i, k] = index[i, rows[k], cols[k]]
+    for i in range(maps):
+        parent = parents[i]
+        for k in range(tiles):
+            slot = before[parent, k]
+            index[i, rows[k], cols[k]] = slot
             if slot != 0:
                 refcount[slot] += 1
-        for i in range(maps):  # after the increments: a slot that stays is never released
-            slot = before[i]
+    released = np.empty(maps * tiles, dtype=np.int64)
+    count = 0
+    for i in range(maps):  # after the increments: a slot that stays is never released
+        for k in range(tiles):
+            slot = before[i, k]
             if slot != 0:
                 refcount[slot] -= 1
                 if refcount[slot] == 0:
                     released[count] = slot
                     count += 1
+    first = before[parents[0]]
+    for k in range(tiles):
+        same = True
+        for i in range(1, maps):
+            if before[parents[i], k] != first[k]:
+                same = False
+                break
         if same:
-            differ[r, c] = False
+            differ[rows[k], cols[k]] = False
     return released[:count]
 
 
@@ -210,6 +232,7 @@ def warm_up() -> None:
     free = np.ones(1, dtype=np.int64)
     slots = np.zeros(1, dtype=np.int64)
     differ = np.zeros((1, 1), dtype=np.bool_)
+    tile_box(cells, cells, 1)
     assign_slots(index, refcount, pool, free, 1, 0, 0, 1, cells, cells, cells, slots, 0, differ)
     add_to_cells(pool, version, 1, slots, cells, cells, np.ones(1, dtype=np.float32), 0.0, 1.0)
     reorder_tiles(index, refcount, differ, cells, cells, cells)

@@ -20,19 +20,24 @@ from backend.service.frames import (
 from backend.service.live_view import Cursor, LiveView
 from backend.sim.world import BUNDLED_WORLDS_DIR, load_world
 from backend.slam.engine import SlamEngine, SlamEstimate
+from backend.slam.live_map import ChangedTile
 from backend.slam.pose import relative
 from backend.slam.settings import SlamSettings
 
 
-def estimates(count: int, seed: int = 0) -> tuple[SlamEngine, list[SlamEstimate]]:
-    """A short drive through the arena: forward and turning, so new tiles appear."""
+def estimates(
+    count: int, seed: int = 0
+) -> tuple[SlamEngine, list[SlamEstimate], list[list[ChangedTile]]]:
+    """A short drive through the arena: forward and turning, so new tiles appear; each
+    estimate with the tiles it changed (pulled after every step)."""
     link = open_sim_link(load_world(BUNDLED_WORLDS_DIR / "arena.yaml"), seed=seed)
     engine = SlamEngine(link.sensor, SlamSettings.for_sensor(link.sensor, particles=15, seed=seed))
-    out = []
+    out, tiles = [], []
     for i in range(count):
         out.append(engine.update(link.scan()))
+        tiles.append(engine.changed_tiles())
         link.move(0.05) if i % 3 else link.rotate(0.6)
-    return engine, out
+    return engine, out, tiles
 
 
 def test_round_trip_of_every_section_type() -> None:
@@ -78,14 +83,14 @@ def test_error_frame() -> None:
 
 
 def test_snapshot_then_updates_rebuild_the_engine_map() -> None:
-    engine, steps = estimates(12)
+    engine, steps, tiles = estimates(12)
     view = LiveView(engine.settings.tile_size_cells, engine.settings.resolution_m)
     rebuilt: dict[tuple[int, int], np.ndarray] = {}
     trajectory = np.zeros((0, 4))
     cursor = Cursor()
     frames = []
     for index, estimate in enumerate(steps):
-        view.apply(estimate, truth_map=(0.0, 0.0, 0.0))
+        view.apply(estimate, truth_map=(0.0, 0.0, 0.0), tiles=tiles[index])
         if index % 4 != 3:  # a slow viewer: sends only every fourth step
             continue
         changes = view.changes_since(cursor)
@@ -122,22 +127,22 @@ def test_snapshot_then_updates_rebuild_the_engine_map() -> None:
 
 
 def test_an_update_coalesces_only_what_changed() -> None:
-    engine, steps = estimates(8)
+    engine, steps, tiles = estimates(8)
     view = LiveView(engine.settings.tile_size_cells, engine.settings.resolution_m)
-    for estimate in steps[:6]:
-        view.apply(estimate, None)
+    for estimate, changed_tiles in zip(steps[:6], tiles[:6], strict=True):
+        view.apply(estimate, None, changed_tiles)
     first = view.changes_since(Cursor())
     assert first is not None and first.full
-    view.apply(steps[6], None)
-    view.apply(steps[7], None)
+    view.apply(steps[6], None, tiles[6])
+    view.apply(steps[7], None, tiles[7])
     update = view.changes_since(first.cursor)
     assert update is not None and not update.full
-    changed = {(t.tx, t.ty) for t in steps[6].changed_tiles + steps[7].changed_tiles}
+    changed = {(t.tx, t.ty) for t in tiles[6] + tiles[7]}
     assert {(t.tx, t.ty) for t in update.tiles} == changed
     assert update.trajectory_from <= 6 and update.trajectory_from + len(update.trajectory) == 8
     # The newest version of a tile wins.
-    latest = {(t.tx, t.ty): t.cells for t in steps[6].changed_tiles}
-    latest.update({(t.tx, t.ty): t.cells for t in steps[7].changed_tiles})
+    latest = {(t.tx, t.ty): t.cells for t in tiles[6]}
+    latest.update({(t.tx, t.ty): t.cells for t in tiles[7]})
     for tile in update.tiles:
         np.testing.assert_array_equal(tile.cells, latest[(tile.tx, tile.ty)])
 
@@ -145,7 +150,7 @@ def test_an_update_coalesces_only_what_changed() -> None:
 def test_a_viewer_is_sent_the_rows_a_new_best_particle_rewrote() -> None:
     """Rows rewritten behind the robot reach a viewer that already had them, and a viewer
     never receives rows it has and that did not change."""
-    engine, steps = estimates(30, seed=3)
+    engine, steps, _ = estimates(30, seed=3)
     view = LiveView(engine.settings.tile_size_cells, engine.settings.resolution_m)
     view.apply(steps[0], None)
     first = view.changes_since(Cursor())
@@ -190,7 +195,7 @@ def test_frames_carry_the_odometry_path_in_the_map_frame() -> None:
 
 
 def test_a_status_change_alone_is_an_update_and_a_reset_a_snapshot() -> None:
-    engine, steps = estimates(2)
+    engine, steps, _ = estimates(2)
     view = LiveView(engine.settings.tile_size_cells, engine.settings.resolution_m)
     view.apply(steps[0], None)
     first = view.changes_since(Cursor())

@@ -75,9 +75,12 @@ def test_changed_tiles_keep_a_client_copy_equal_to_the_best_map(
     client: dict[tuple[int, int], np.ndarray] = {}
     switches = 0
     previous_best = None
-    for o in room_run[:70]:
+    for k, o in enumerate(room_run[:70]):
         estimate = engine.update(o)
-        for tile in estimate.changed_tiles:
+        if k % 3 == 1:  # pulled per frame, not per step: any steps in between make one delta
+            continue
+        tiles = engine.changed_tiles()
+        for tile in tiles:
             assert tile.cells.dtype == np.uint8 and tile.cells.shape == (32, 32)
             assert tile.origin_xy_m == pytest.approx((tile.tx * 0.32, tile.ty * 0.32))
             client[(tile.tx, tile.ty)] = tile.cells
@@ -91,7 +94,8 @@ def test_changed_tiles_keep_a_client_copy_equal_to_the_best_map(
         previous_best = estimate.best_index
     assert switches > 5
     # Later updates send only the tiles that changed, not the whole map.
-    assert len(estimate.changed_tiles) < len(client)
+    assert len(tiles) < len(client)
+    assert engine.changed_tiles() == []  # nothing changed since the last call
 
 
 @pytest.mark.parametrize("min_travel_m", [0.0, 0.15])
@@ -125,7 +129,8 @@ def test_settling_free_space_makes_the_live_map_the_exported_one(
     engine = SlamEngine(ir_sensor, SlamSettings(particles=8, resample_threshold=0.9, seed=2))
     client: dict[tuple[int, int], np.ndarray] = {}
     for o in room_run[:70]:
-        for tile in engine.update(o).changed_tiles:
+        engine.update(o)
+        for tile in engine.changed_tiles():
             client[(tile.tx, tile.ty)] = tile.cells
     exported = engine.best_map(rebuild=True)
     assert not np.array_equal(engine.best_map(rebuild=False).log_odds, exported.log_odds)
@@ -141,7 +146,8 @@ def test_settling_free_space_makes_the_live_map_the_exported_one(
         np.testing.assert_array_equal(cells, truth.get(key, np.full((32, 32), 255, np.uint8)))
     assert truth.keys() <= client.keys()
     # The next update sends only what it changes again, not the whole map.
-    assert len(engine.update(room_run[70]).changed_tiles) < len(truth)
+    engine.update(room_run[70])
+    assert len(engine.changed_tiles()) < len(truth)
 
 
 def test_estimate_fields(room_run: list[Observation], ir_sensor: SensorGeometry) -> None:

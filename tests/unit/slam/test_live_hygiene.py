@@ -322,10 +322,11 @@ def test_a_simulated_run_sends_no_lone_dot_and_no_cut_off_ray(
     client: dict[tuple[int, int], np.ndarray] = {}
     removed = {"lone": 0, "rays": 0}
     for step, observation in enumerate(room_run[:80]):
-        for tile in engine.update(observation).changed_tiles:
-            client[(tile.tx, tile.ty)] = tile.cells
+        engine.update(observation)
         if step % 10 != 9:
             continue
+        for tile in engine.changed_tiles():  # as the service pulls them: per frame
+            client[(tile.tx, tile.ty)] = tile.cells
         keys = sorted(client)
         shown = lay_out(keys, np.stack([client[key][::-1] for key in keys]))
         grid = engine.best_map(rebuild=False)
