@@ -60,6 +60,7 @@ from backend.slam.settings import SlamSettings
 INTEL_LOG = datasets_dir() / INTEL_LOG_NAME
 BREEZY_LOG = datasets_dir() / BREEZY_EXP1
 PRECISION_RADIUS_M = 0.05
+FALSE_FREE_MARGIN_M = 0.02  # free cells further than this beyond the true floor are false
 EXP1_PICTURE = REPO_ROOT / "docs" / "images" / "exp1_map.png"
 ROBOT_RADIUS_M = RobotGeometry().radius_m  # the simulated EV3's, for the reachable floor
 
@@ -170,7 +171,7 @@ VARIANTS: tuple[tuple[str, dict[str, object] | None], ...] = (
 
 
 def record_sim_run(
-    world_yaml: Path, steps: int, seed: int
+    world_yaml: Path, steps: int, seed: int, sensor_kind: str = "ir"
 ) -> tuple[SensorGeometry, list[Observation], World]:
     """Drive the virtual EV3 with the wall-following policy; the observations carry the truth."""
     from backend.explore.policy import run_policy
@@ -179,7 +180,7 @@ def record_sim_run(
     from backend.sim.world import load_world
 
     world = load_world(world_yaml)
-    link = open_sim_link(world, sensor_kind="ir", seed=seed)
+    link = open_sim_link(world, sensor_kind=sensor_kind, seed=seed)
     policy = make_policy("wall-follow", link.sensor, link.robot, finish_when_idle=True)
     observations: list[Observation] = []
     run_policy(link, policy, steps, on_observation=observations.append)
@@ -239,6 +240,31 @@ def map_precision(
     near = np.zeros(len(points), dtype=bool)
     near[inside] = distance_m[rows[inside], cols[inside]] <= PRECISION_RADIUS_M
     return float(near.mean())
+
+
+def false_free_share(
+    grid: OccupancyGrid,
+    world: World,
+    start: Pose,
+    alignment: tuple[np.ndarray, np.ndarray] | None = None,
+) -> float:
+    """Share of the map's free cells that lie beyond the floor the robot can reach: more
+    than FALSE_FREE_MARGIN_M from the true free space connected to the start (inside walls
+    or behind them). Placed as for :func:`map_precision`."""
+    points = grid.free_points_m()
+    if len(points) == 0:
+        return float("nan")
+    occupied = np.asarray(world.occupied).astype(bool)
+    labels, _ = ndimage.label(~occupied)
+    start_row, start_col = world.cell_of(start.x, start.y)
+    floor = labels == labels[int(start_row), int(start_col)]
+    distance_m = ndimage.distance_transform_edt(~floor) * world.resolution_m
+    wx, wy = map_to_world(points, start, alignment).T
+    rows, cols = world.cell_of(wx, wy)
+    inside = (rows >= 0) & (rows < occupied.shape[0]) & (cols >= 0) & (cols < occupied.shape[1])
+    beyond = np.ones(len(points), dtype=bool)
+    beyond[inside] = distance_m[rows[inside], cols[inside]] > FALSE_FREE_MARGIN_M
+    return float(beyond.mean())
 
 
 def map_coverage(
@@ -366,6 +392,84 @@ def sim_section(quick: bool) -> list[str]:
     for variant in (TARGET_VARIANT, LOOP_CLOSURE_VARIANT):
         lines += ["", *target_lines(per_world, precision_per_world, variant)]
     return lines
+
+
+SONAR_WORLDS = ("arena", "labyrinth", "loops", "office", "hexagon", "round_hall", "cave")
+SONAR_TARGET_ATE_SHARE_OF_DEAD_RECKONING = 0.5
+SONAR_TARGET_PRECISION = 0.9
+SONAR_TARGET_FALSE_FREE = 0.02
+
+
+def sonar_section(quick: bool) -> list[str]:
+    """The ultrasonic turret (a 30-degree cone, ``cone_model``) in every world: the RBPF at
+    100 particles against dead reckoning, with the targets: ATE at most half of dead
+    reckoning's, precision at least 0.9, false free space at most 2 %."""
+    worlds = ["labyrinth"] if quick else list(SONAR_WORLDS)
+    seeds = [1] if quick else [1, 2, 3]
+    offsets = [0] if quick else [0, 10]
+    steps = 150 if quick else 300
+    lines = [
+        f"### Simulated EV3 with the ultrasonic turret (36 cones of 30°, 2.55 m, 1 cm cells): "
+        f"{len(seeds)} seed(s), {steps} wall-following scans each, each filtered with "
+        f"{len(offsets)} filter seed(s), RBPF with 100 particles",
+        "",
+        "False free: the share of the map's free cells more than "
+        f"{100 * FALSE_FREE_MARGIN_M:.0f} cm beyond the floor reachable from the start.",
+        "",
+        "| world | dead reckoning ATE mean (cm) | ATE mean (cm) | ATE worst (cm) | "
+        "precision mean, worst | false free mean, worst | scans/s (median) | targets met |",
+        "|---|---:|---:|---:|---|---|---:|---|",
+    ]
+    for world_name in worlds:
+        dead, ates, precisions, false_free, speeds = [], [], [], [], []
+        for seed in seeds:
+            sensor, observations, world = record_sim_run(
+                BUNDLED_WORLDS_DIR / f"{world_name}.yaml", steps, seed, sensor_kind="ultrasonic"
+            )
+            truth = np.array([o.truth for o in observations])
+            start = Pose(*truth[0])
+            dead_xy = in_world(start, dead_reckoning(observations).trajectory)
+            dead.append(ate_m(dead_xy, truth[:, :2]))
+            for offset in offsets:
+                settings = SlamSettings.for_sensor(sensor, particles=100, seed=seed + offset)
+                result = run_engine(sensor, settings, observations)
+                assert result.engine is not None
+                xy = in_world(start, result.trajectory)
+                alignment = align_se2(xy, truth[:, :2])
+                grid = result.engine.best_map()
+                ates.append(ate_m(xy, truth[:, :2]))
+                precisions.append(map_precision(grid, world, start, alignment))
+                false_free.append(false_free_share(grid, world, start, alignment))
+                speeds.append(result.scans_per_second)
+        checks = (
+            (
+                "ATE",
+                statistics.mean(ates)
+                <= SONAR_TARGET_ATE_SHARE_OF_DEAD_RECKONING * statistics.mean(dead),
+            ),
+            ("precision", min(precisions) >= SONAR_TARGET_PRECISION),
+            ("false free", max(false_free) <= SONAR_TARGET_FALSE_FREE),
+        )
+        missed = [name for name, ok in checks if not ok]
+        lines.append(
+            f"| {world_name} | {100 * statistics.mean(dead):.1f} | "
+            f"{100 * statistics.mean(ates):.1f} | {100 * max(ates):.1f} | "
+            f"{statistics.mean(precisions):.3f}, {min(precisions):.3f} | "
+            f"{100 * statistics.mean(false_free):.1f} %, {100 * max(false_free):.1f} % | "
+            f"{statistics.median(speeds):.0f} | {'no: ' + ', '.join(missed) if missed else 'yes'} |"
+        )
+    lines += [
+        "",
+        "Targets per world: mean ATE at most half of dead reckoning's, the worst run's "
+        f"precision at least {SONAR_TARGET_PRECISION}, the worst run's false free space at most "
+        f"{100 * SONAR_TARGET_FALSE_FREE:.0f} %.",
+    ]
+    return lines
+
+
+def in_world(start: Pose, trajectory: np.ndarray) -> np.ndarray:
+    """Map-frame rows ``t, x, y, theta`` placed at the true start pose: world (x, y)."""
+    return np.array([compose(start, Pose(x, y, th))[:2] for _, x, y, th in trajectory])
 
 
 TARGET_VARIANT = "RBPF, 100 particles"
@@ -610,6 +714,7 @@ def run(quick: bool = False) -> str:
     about = "\n\n".join(p.strip() for p in paragraphs if not p.startswith("``run("))
     lines = ["## SLAM engine", "", about, ""]
     lines += [*sim_section(quick), ""]
+    lines += [*sonar_section(quick), ""]
     lines += [*kernel_warmup.lines(), ""]
     lines += [*intel_section(quick), ""]
     if not quick:

@@ -10,7 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.geometry import (
+    EV3_ULTRASONIC_CONE_HALF_ANGLE_RAD,
+    TURRET_ANGLES_RAD,
+    SensorGeometry,
+)
 
 # --- the infrared sensor in proximity mode -----------------------------------------------------
 
@@ -80,8 +84,10 @@ def ultrasonic_geometry(
     beam_angles_rad: tuple[float, ...] = TURRET_ANGLES_RAD,
     noise_sd_m: float = ULTRASONIC_NOISE_SD_M,
     offset_m: tuple[float, float] = (0.0, 0.0),
+    cone_half_angle_rad: float = EV3_ULTRASONIC_CONE_HALF_ANGLE_RAD,
 ) -> SensorGeometry:
-    """The ultrasonic sensor on a turret that reads at ``beam_angles_rad`` (robot frame)."""
+    """The ultrasonic sensor on a turret that reads at ``beam_angles_rad`` (robot frame): a
+    cone, each reading the nearest echo within ``cone_half_angle_rad`` of the axis."""
     return SensorGeometry(
         kind="ultrasonic",
         beam_angles_rad=tuple(beam_angles_rad),
@@ -89,6 +95,7 @@ def ultrasonic_geometry(
         min_range_m=ULTRASONIC_MIN_RANGE_M,
         noise_sd_m=noise_sd_m,
         offset_m=offset_m,
+        cone_half_angle_rad=cone_half_angle_rad,
     )
 
 

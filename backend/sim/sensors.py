@@ -30,7 +30,11 @@ from backend.ev3.sensors import (
     ir_geometry,
     ultrasonic_geometry,
 )
-from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
+from backend.slam.geometry import (
+    EV3_ULTRASONIC_CONE_HALF_ANGLE_RAD,
+    TURRET_ANGLES_RAD,
+    SensorGeometry,
+)
 
 # --- noise of the EV3 infrared sensor, proximity mode -----------------------------------------
 
@@ -159,7 +163,7 @@ class UltrasonicSensor:
     """
 
     beam_angles_rad: tuple[float, ...] = TURRET_ANGLES_RAD
-    cone_half_angle_rad: float = math.radians(15.0)
+    cone_half_angle_rad: float = EV3_ULTRASONIC_CONE_HALF_ANGLE_RAD
     sub_rays: int = 7
     noise_sd_m: float = ULTRASONIC_NOISE_SD_M
     dropout_probability: float = 0.01
@@ -172,7 +176,9 @@ class UltrasonicSensor:
 
     @property
     def geometry(self) -> SensorGeometry:
-        return ultrasonic_geometry(self.beam_angles_rad, self.noise_sd_m, self.offset_m)
+        return ultrasonic_geometry(
+            self.beam_angles_rad, self.noise_sd_m, self.offset_m, self.cone_half_angle_rad
+        )
 
     @property
     def ray_angles_rad(self) -> np.ndarray:

@@ -19,6 +19,8 @@ from backend.slam.kernels import beams as beam_kernels
 
 TURRET_ANGLES_RAD: tuple[float, ...] = tuple(math.radians(10.0 * i) for i in range(36))
 """The student project's scan: 36 readings at 10 degree steps, turret angle 0 looking forward."""
+EV3_ULTRASONIC_CONE_HALF_ANGLE_RAD = math.radians(15.0)
+"""Half the opening of the EV3 ultrasonic sensor's beam: it hears echoes within about 30 degrees."""
 
 
 @dataclass(frozen=True)
@@ -31,10 +33,17 @@ class SensorGeometry:
     min_range_m: float = 0.0
     noise_sd_m: float = 0.01
     offset_m: tuple[float, float] = (0.0, 0.0)  # sensor position in the robot frame
+    # Half the opening of a cone sensor (the ultrasonic one): a reading is the nearest
+    # surface anywhere within +- this of the beam's axis (cone_model). 0: a ray (IR, laser).
+    cone_half_angle_rad: float = 0.0
 
     @property
     def beam_count(self) -> int:
         return len(self.beam_angles_rad)
+
+    @property
+    def is_cone(self) -> bool:
+        return self.cone_half_angle_rad > 0.0
 
     def to_header(self) -> dict[str, Any]:
         return {
@@ -44,6 +53,7 @@ class SensorGeometry:
             "min_range": self.min_range_m,
             "noise_sd": self.noise_sd_m,
             "offset": list(self.offset_m),
+            "cone_half_angle": self.cone_half_angle_rad,
         }
 
     @classmethod
@@ -56,6 +66,10 @@ class SensorGeometry:
         if not max_range > 0:
             raise ValueError("sensor.max_range must be positive")
         offset = data.get("offset", [0.0, 0.0])
+        # Logs written before the header said so: the EV3 ultrasonic sensor's cone.
+        default_cone = (
+            EV3_ULTRASONIC_CONE_HALF_ANGLE_RAD if data.get("kind") == "ultrasonic" else 0.0
+        )
         return cls(
             kind=str(data.get("kind", "unknown")),
             beam_angles_rad=angles,
@@ -63,6 +77,7 @@ class SensorGeometry:
             min_range_m=float(data.get("min_range", 0.0)),
             noise_sd_m=float(data.get("noise_sd", 0.01)),
             offset_m=(float(offset[0]), float(offset[1])),
+            cone_half_angle_rad=float(data.get("cone_half_angle", default_cone)),
         )
 
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from backend.slam.cone_model import ARC_POINTS, arc_rays
 from backend.slam.geometry import SensorGeometry, returned_beams, sensor_origins
 from backend.slam.kernels.likelihood import beam_nearest_d2
 from backend.slam.tile_map import TiledMaps
@@ -83,6 +84,8 @@ class LikelihoodField:
             int(self.window_cells),
             float(self.occupied_log_odds),
         )
+        if sensor.is_cone:  # the wall may be anywhere on the arc: its best point counts
+            d2 = d2.reshape(poses.shape[0], -1, ARC_POINTS).min(axis=-1)
         # log(exp(-d² / 2 sigma²) + z_rand) per beam, d in metres (in place: one buffer).
         per_beam = np.multiply(d2, res * res, dtype=np.float64)
         np.negative(per_beam, out=per_beam)
@@ -96,11 +99,17 @@ class LikelihoodField:
         self, ranges_m: np.ndarray, sensor: SensorGeometry
     ) -> tuple[np.ndarray, np.ndarray]:
         """Ranges and angles ``(B,)`` of the beams scored: those with a return, at most
-        ``max_beams`` of them evenly spread."""
+        ``max_beams`` of them evenly spread; for a cone sensor each beam's arc, ARC_POINTS
+        rays in a row (``cone_model.arc_rays``)."""
         ranges_m = np.asarray(ranges_m, dtype=np.float64)
         beams = np.flatnonzero(returned_beams(ranges_m, sensor))
         if beams.size > self.max_beams:
             beams = beams[_spread(beams.size, self.max_beams)]
+        if sensor.is_cone:
+            arc_angles, arc_ranges = arc_rays(sensor, ranges_m, beams)
+            return np.ascontiguousarray(arc_ranges.ravel()), np.ascontiguousarray(
+                arc_angles.ravel()
+            )
         angles = np.asarray(sensor.beam_angles_rad, dtype=np.float64)[beams]
         return ranges_m[beams], angles
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from backend.slam.cone_model import free_space_ranges, free_space_sensor, hit_endpoints
 from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams, sensor_origins
 from backend.slam.kernels import beams as beam_kernels
 from backend.slam.kernels import rays as ray_kernels
@@ -97,6 +98,13 @@ def integrate_hits(
     seen from ``poses[i]``. This is all a particle's own map holds."""
     beams = returned_beams(ranges_m, sensor)
     if not beams.any():
+        return
+    if sensor.is_cone:  # on the arc, where the reading is best explained (cone_model)
+        ex, ey = hit_endpoints(maps, map_ids, poses, ranges_m, sensor, model.occupied_log_odds)
+        ix, iy = maps.cell_of(ex, ey)
+        ids = np.broadcast_to(np.asarray(map_ids, dtype=np.int64).reshape(-1, 1), ix.shape)
+        m, cx, cy = unique_cells(ids.ravel(), ix.ravel(), iy.ravel())
+        maps.add(m, cx, cy, model.log_odds_hit, cells_unique=True)
         return
     angles = np.asarray(sensor.beam_angles_rad, dtype=np.float64)[beams]
     ox, oy = sensor.offset_m
@@ -247,6 +255,9 @@ def free_cells(
     clear nothing. ``beam_stride = k`` traces only every k-th beam
     (see :func:`redundant_beam_stride`).
     """
+    if sensor.is_cone:  # the cone's whole width up to the echo (cone_model)
+        rays = free_space_sensor(sensor, resolution_m)
+        sensor, ranges_m, beam_stride = rays, free_space_ranges(sensor, rays, ranges_m), 1
     beams, sx, sy, ex, ey = free_rays(pose, ranges_m, sensor, model, beam_stride)
     if beams.size == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from backend.slam.cone_model import free_space_ranges, free_space_sensor
 from backend.slam.geometry import SensorGeometry
 from backend.slam.occupancy_mapping import (
     InverseSensorModel,
@@ -72,7 +73,11 @@ class SettledFreeSpace:
     """Free-space counts along the path of the last :meth:`update`; see the module docstring."""
 
     def __init__(self, sensor: SensorGeometry, settings: SlamSettings) -> None:
-        self._sensor = sensor
+        # A cone sensor's scans are drawn as the rays that cover its cones (cone_model).
+        self._cone = sensor if sensor.is_cone else None
+        self._sensor = (
+            free_space_sensor(sensor, settings.resolution_m) if sensor.is_cone else sensor
+        )
         self._settings = settings
         self._model: InverseSensorModel = settings.inverse_sensor_model()
         self._values = miss_values(settings)
@@ -102,6 +107,8 @@ class SettledFreeSpace:
         every scan's ``free_cells`` into an empty one in path order."""
         maps, map_id = evidence
         path = np.asarray(path, dtype=np.float64).reshape(-1, 3)
+        if self._cone is not None:
+            scans = [free_space_ranges(self._cone, self._sensor, scan) for scan in scans]
         if len(scans) != path.shape[0]:
             raise ValueError(f"{path.shape[0]} poses for {len(scans)} scans")
         if maps is not self._evidence_maps or path.shape[0] < self._done:
