@@ -632,6 +632,13 @@ def intel_section(quick: bool) -> list[str]:
         ),
         ("RBPF, 30 particles, EV3-like cut", cut_sensor, cut, {"particles": 30}),
     ]
+    if not quick:  # which half of the cut loses the filter: the range, or the beams
+        for name, stride, clip_m in (
+            ("RBPF, 30 particles, 180 beams clipped to 2.5 m", 1, 2.5),
+            ("RBPF, 30 particles, every 10th beam at full range", 10, 50.0),
+        ):
+            part_sensor, part = ev3_like_cut(sensor, observations, stride, clip_m)
+            cases.append((name, part_sensor, part, {"particles": 30}))
     odometry = intel_odometry_baseline(observations, reference)
     duration_s = observations[-1].t - observations[0].t
     lines = [
@@ -660,6 +667,15 @@ def intel_section(quick: bool) -> list[str]:
             f"{result.memory_per_particle_bytes / 1024:.1f} |"
         )
     lines += ["", *odometry_note(odometry)]
+    if not quick:
+        lines += [
+            "",
+            "Why the EV3-like cut is lost (issue 15 asked for 0.5 m): each half of the cut is "
+            "enough to lose the filter (the two rows above). Intel's odometry drifts by metres "
+            "(the raw odometry row); clipped at 2.5 m, or thinned to 18 beams, the scans no "
+            "longer hold the filter's heading against it. With the full scan it stays within "
+            "centimetres.",
+        ]
     return lines
 
 
