@@ -19,23 +19,9 @@ from backend.logs.jsonl import LogWriter
 from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, compose
+from tests.support.box_scans import box_ranges
 
 SENSOR = SensorGeometry("ir", TURRET_ANGLES_RAD, max_range_m=0.7, noise_sd_m=0.01)
-
-
-def box_ranges(pose: Pose, half_x: float = 0.45, half_y: float = 0.35) -> list[float | None]:
-    """Ranges inside a box centred on the origin, None beyond the IR's range."""
-    out: list[float | None] = []
-    for a in SENSOR.beam_angles_rad:
-        c, s = math.cos(pose.theta + a), math.sin(pose.theta + a)
-        hits = []
-        if abs(c) > 1e-12:
-            hits += [(half_x - pose.x) / c, (-half_x - pose.x) / c]
-        if abs(s) > 1e-12:
-            hits += [(half_y - pose.y) / s, (-half_y - pose.y) / s]
-        r = min(h for h in hits if h > 0)
-        out.append(round(r, 4) if r < SENSOR.max_range_m else None)
-    return out
 
 
 def write_log(path: Path, steps: int = 25) -> list[float]:
@@ -46,7 +32,7 @@ def write_log(path: Path, steps: int = 25) -> list[float]:
         for k in range(steps):
             t = 100.0 + 0.25 * k + 1e-7
             times.append(t)
-            ranges = np.array([np.nan if r is None else r for r in box_ranges(pose)])
+            ranges = box_ranges(SENSOR, pose, 0.45, 0.35)
             writer.write(Observation(t=t, odom=pose, ranges_m=ranges, truth=pose))
             pose = compose(pose, Pose(0.02, 0.0, 0.05))
     return times

@@ -20,6 +20,7 @@ from backend.slam.geometry import TURRET_ANGLES_RAD, SensorGeometry
 from backend.slam.observation import Observation
 from backend.slam.pose import Pose, compose
 from backend.slam.settings import UPDATE_THRESHOLDS
+from tests.support.box_scans import box_ranges
 
 LIDAR = SensorGeometry(
     "lidar", tuple(np.linspace(-math.pi, math.pi, 180, endpoint=False)), 8.0, noise_sd_m=0.01
@@ -35,22 +36,6 @@ def filtered(threshold_m: float) -> int:
     """Scans a travel threshold lets through: the first, then one every ceil(threshold /
     step) steps (the path turns by 0.06 rad in all, below any turn threshold)."""
     return 1 + (STEPS - 1) // math.ceil(threshold_m / STEP.x)
-
-
-def box_ranges(sensor: SensorGeometry, pose: Pose, half_x: float, half_y: float) -> np.ndarray:
-    """Ranges inside a box centred on the origin, NaN beyond the sensor's range."""
-    out = np.full(sensor.beam_count, np.nan)
-    for i, a in enumerate(sensor.beam_angles_rad):
-        c, s = math.cos(pose.theta + a), math.sin(pose.theta + a)
-        hits = []
-        if abs(c) > 1e-12:
-            hits += [(half_x - pose.x) / c, (-half_x - pose.x) / c]
-        if abs(s) > 1e-12:
-            hits += [(half_y - pose.y) / s, (-half_y - pose.y) / s]
-        r = min(h for h in hits if h > 0)
-        if r < sensor.max_range_m:
-            out[i] = round(r, 4)
-    return out
 
 
 def write_log(path: Path, sensor: SensorGeometry, step: Pose, half: tuple[float, float]) -> None:
