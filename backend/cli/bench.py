@@ -11,6 +11,7 @@ import datetime
 import importlib
 import os
 import platform
+import re
 import sys
 import time
 from pathlib import Path
@@ -36,6 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--only", choices=sorted(SUITES), action="append", help="run only this suite (repeatable)"
     )
     parser.add_argument("--quick", action="store_true", help="fewer repeats, for a smoke run")
+    parser.add_argument(
+        "--update",
+        action="store_true",
+        help="with --only: replace just those suites' sections in an existing --out file, "
+        "keeping the others (each section says what it measured)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,9 +54,34 @@ def run(args: argparse.Namespace) -> int:
         module = importlib.import_module(SUITES[name])
         sections.append(module.run(quick=args.quick).rstrip() + "\n")
         print(f"benchmark {name} done in {time.perf_counter() - started:.0f} s", file=sys.stderr)
-    args.out.write_text(_preamble(args) + "\n" + "\n".join(sections), encoding="utf-8")
+    if args.update and args.out.exists():
+        text = merge_sections(args.out.read_text(encoding="utf-8"), sections, _updated_line(names))
+    else:
+        text = _preamble(args) + "\n" + "\n".join(sections)
+    args.out.write_text(text, encoding="utf-8")
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
+
+
+def merge_sections(existing: str, sections: list[str], note: str) -> str:
+    """``existing`` with each of ``sections`` in place of the one with the same ``## ``
+    heading (new ones at the end), and ``note`` added after the preamble's first paragraph."""
+    head, *old = re.split(r"(?m)^(?=## )", existing)
+    by_heading = {section.splitlines()[0]: section for section in sections}
+    merged = [by_heading.pop(part.splitlines()[0], part) for part in old]
+    merged += by_heading.values()
+    paragraphs = head.rstrip("\n").split("\n\n")
+    paragraphs.insert(2, note)
+    body = "".join(part.rstrip("\n") + "\n\n" for part in merged)
+    return "\n\n".join(paragraphs) + "\n\n" + body.rstrip("\n") + "\n"
+
+
+def _updated_line(names: list[str]) -> str:
+    return (
+        f"Updated by `python -m backend bench --update --only {' --only '.join(names)}` on "
+        f"{datetime.date.today().isoformat()} ({_cpu_name()}, {os.cpu_count()} cores): those "
+        "sections are from that run, the others from the run above."
+    )
 
 
 def _preamble(args: argparse.Namespace) -> str:
