@@ -78,7 +78,10 @@ def test_phone_layout_drawer_drive_pad_and_touch_gestures(
 
     # the drawer holds the panels: pick a world and the run settings there
     page.get_by_test_id("drawer-toggle").tap()
-    expect(page.get_by_test_id("sessions-panel")).to_be_in_viewport()
+    expect(page.get_by_test_id("drawer-close")).to_be_in_viewport()
+    sessions = page.get_by_test_id("sessions-panel")
+    sessions.scroll_into_view_if_needed()  # the drawer scrolls: the world gallery comes first
+    expect(sessions).to_be_in_viewport()
     no_sideways_scroll(page)
     dashboard.select_world("arena")
     dashboard.configure(policy="teleop", max_steps=500, speed="0")

@@ -43,6 +43,7 @@ def test_upload_a_maze_and_map_it_with_wall_following(
     )
     preview = page.locator("#upload-preview")
     expect(preview).to_be_visible()
+    preview.scroll_into_view_if_needed()  # below the world gallery: the mouse must reach it
     box = preview.bounding_box()
     assert box is not None
     # click = position (x 0.25 m, y 0.3 m), drag to the right = heading 0
