@@ -14,6 +14,9 @@ Read it in this order, like a textbook chapter (Thrun, Burgard, Fox,
     exact ray traversal and the inverse sensor model (ch. 9), with the two-hit rule;
 ``likelihood_field``
     the end-point measurement model, vectorised over particles x beams (ch. 6.4);
+``cone_model``
+    a cone sensor's reading (the ultrasonic one): the nearest surface within the cone,
+    for the mapping and the likelihood field (ch. 6.3 and 9, Moravec and Elfes);
 ``scan_matcher``
     GMapping's hill-climbing proposal, used for laser logs;
 ``wall_directions``
