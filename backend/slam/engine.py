@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from backend.slam.cone_model import echo_offsets_rad
 from backend.slam.geometry import SensorGeometry, beam_endpoints, returned_beams
 from backend.slam.grid_map import OccupancyGrid
 from backend.slam.live_map import CallLog, ChangedTile, LiveMap
@@ -85,7 +86,9 @@ class SlamEstimate:
     covariance: np.ndarray
     effective_sample_size: float
     particles: np.ndarray  # (N, 4): x, y, theta, weight (weights sum to 1)
-    scan_points_m: np.ndarray  # (B, 2) beam end points from the best pose; NaN rows: no return
+    # (B, 2) beam end points from the best pose (a cone's at its echo's bearing, cone_model);
+    # NaN rows: no return
+    scan_points_m: np.ndarray
     best_index: int
     # The best particle's path, one row (t, x, y, theta) per update call: rows path_from … of
     # it, the last being this call's best pose. Earlier rows are as the last estimate gave them
@@ -315,12 +318,10 @@ class SlamEngine:
         covariance = (d * w[:, None]).T @ d
         best_arr = np.array(best).reshape(1, 3)
         returned = returned_beams(ranges, self.sensor)
-        ex, ey = beam_endpoints(
-            best_arr,
-            self.sensor,
-            np.where(returned, ranges, np.nan),
-            np.asarray(self.sensor.beam_angles_rad),
-        )
+        angles = np.asarray(self.sensor.beam_angles_rad)
+        if self.sensor.is_cone:  # each echo where in its cone the scan says it came from
+            angles = angles + echo_offsets_rad(self.sensor, ranges)
+        ex, ey = beam_endpoints(best_arr, self.sensor, np.where(returned, ranges, np.nan), angles)
         path_from, path = self._live.revised_path(self._history, self._best, self._calls)
         return SlamEstimate(
             step=self._step,

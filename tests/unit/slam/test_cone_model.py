@@ -16,8 +16,11 @@ from backend.slam.cone_model import (
     free_space_sensor,
     hit_endpoints,
 )
+from backend.slam.engine import SlamEngine
 from backend.slam.geometry import EV3_ULTRASONIC_CONE_HALF_ANGLE_RAD, SensorGeometry
+from backend.slam.observation import Observation
 from backend.slam.occupancy_mapping import InverseSensorModel, free_cells
+from backend.slam.pose import Pose
 from backend.slam.settings import SlamSettings
 
 SONAR = ultrasonic_geometry()
@@ -131,3 +134,11 @@ def test_the_cone_likelihood_prefers_the_true_heading() -> None:
         maps, np.zeros(turns.size, dtype=np.int64), poses, wall_scan(), SONAR
     )
     assert turns[int(np.argmax(scores))] == 0.0
+
+
+def test_the_live_scan_points_of_a_cone_lie_on_the_wall() -> None:
+    """What the dashboard draws as the scan: each echo at its bearing in the cone."""
+    engine = SlamEngine(SONAR, SlamSettings.for_sensor(SONAR, particles=3, seed=1))
+    points = engine.update(Observation(0.0, Pose(0.0, 0.0, 0.0), wall_scan())).scan_points_m
+    seen = np.isfinite(points[:, 1])
+    assert seen.sum() > 10 and np.abs(points[seen, 1] - WALL_Y).max() < 0.02
