@@ -58,34 +58,28 @@ def echo_offsets_rad(sensor: SensorGeometry, ranges_m: np.ndarray) -> np.ndarray
     also hold the square direction, read the same range. A wall seen at a slant answers
     from the cone's edge nearest to square, and the neighbour on that side reads shorter.
     So: the edge towards a neighbour that reads shorter by more than the range noise, else
-    the axis (near square, where the two differ by less, the axis is within a cell or two). Neighbours are the next beams in bearing whose cones overlap this one's."""
+    the axis (near square, where the two differ by less, the axis is within a cell or two).
+    Neighbours are the next beams in bearing, if their cones overlap this one's."""
     ranges = np.asarray(ranges_m, dtype=np.float64)
-    angles = np.asarray(sensor.beam_angles_rad)
     half = sensor.cone_half_angle_rad
     out = np.zeros(ranges.size)
     if ranges.size < 2 or half <= 0.0:
         return out
+    angles = np.asarray(sensor.beam_angles_rad, dtype=np.float64)
     order = np.argsort(angles)
-    full_circle = angles[order[-1]] - angles[order[0]] + np.diff(angles[order]).min() >= (
-        2.0 * math.pi - 1e-9
-    )
-    got = np.where(returned_beams(ranges, sensor), ranges, np.inf)
-    tolerance = sensor.noise_sd_m
-    for position, beam in enumerate(order):
-        if not np.isfinite(got[beam]):
-            continue
-        best_side, best_range = 0, got[beam] - tolerance
-        for side in (-1, 1):
-            k = position + side
-            if not 0 <= k < order.size:
-                if not full_circle:
-                    continue
-                k %= order.size
-            other = order[k]
-            gap = abs(math.remainder(angles[other] - angles[beam], 2.0 * math.pi))
-            if gap < 2.0 * half and got[other] < best_range:
-                best_side, best_range = side, got[other]
-        out[beam] = best_side * half
+    bearing = angles[order]
+    got = np.where(returned_beams(ranges, sensor), ranges, np.inf)[order]
+    nearest = got - sensor.noise_sd_m  # a neighbour must read shorter than this
+    side = np.zeros(ranges.size)
+    for step in (-1, 1):  # the previous beam in bearing, then the next (wrapping round)
+        neighbour = np.roll(got, -step)
+        gap = np.abs(
+            np.remainder(np.roll(bearing, -step) - bearing + math.pi, 2 * math.pi) - math.pi
+        )
+        shorter = (gap < 2.0 * half) & (neighbour < nearest)
+        side[shorter] = step
+        nearest = np.where(shorter, neighbour, nearest)
+    out[order] = np.where(np.isfinite(got), side * half, 0.0)
     return out
 
 
