@@ -70,6 +70,12 @@ class SensorGeometry:
         default_cone = (
             EV3_ULTRASONIC_CONE_HALF_ANGLE_RAD if data.get("kind") == "ultrasonic" else 0.0
         )
+        cone = float(data.get("cone_half_angle", default_cone))
+        if not 0.0 <= cone < math.pi / 2:
+            raise ValueError(
+                f"sensor.cone_half_angle must be 0 (a ray) or a half-opening in radians below "
+                f"pi/2, not {cone}"
+            )
         return cls(
             kind=str(data.get("kind", "unknown")),
             beam_angles_rad=angles,
@@ -77,7 +83,7 @@ class SensorGeometry:
             min_range_m=float(data.get("min_range", 0.0)),
             noise_sd_m=float(data.get("noise_sd", 0.01)),
             offset_m=(float(offset[0]), float(offset[1])),
-            cone_half_angle_rad=float(data.get("cone_half_angle", default_cone)),
+            cone_half_angle_rad=cone,
         )
 
 

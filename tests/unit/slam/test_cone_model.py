@@ -48,6 +48,9 @@ def test_the_ultrasonic_geometry_is_a_cone_and_says_so_in_the_header() -> None:
     assert SensorGeometry.from_header(old).cone_half_angle_rad == HALF  # a log from before
     ir = SensorGeometry("ir", (0.0, 1.0), 0.7)
     assert not ir.is_cone and SensorGeometry.from_header(ir.to_header()) == ir
+    for bad in (-0.1, 2.0, float("nan")):
+        with pytest.raises(ValueError, match="cone_half_angle"):
+            SensorGeometry.from_header({**SONAR.to_header(), "cone_half_angle": bad})
 
 
 def test_the_arc_runs_edge_to_edge_with_the_axis_in_the_middle() -> None:
